@@ -1,0 +1,34 @@
+# make demo | make test | make bench | make reproduce — each creates .venv and installs what it needs.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
+export OPENBLAS_NUM_THREADS ?= 1
+export MPLBACKEND ?= Agg
+
+.PHONY: demo test bench reproduce install clean
+
+$(STAMP): setup.py package.xml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[ros,test]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/ifir_experiment joint_nominal --out results/joint_nominal
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q test
+
+bench: $(STAMP)
+	for b in bench/*.py; do case $$b in *soak*) continue;; esac; echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+reproduce: $(STAMP)
+	$(BIN)/ifir_experiment all --out results
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,4 @@
+"""Pure numerical core: controllers, reference models, VRFT, passive synthesis, certificates, files.
+
+Nothing in this package imports rclpy or mujoco.
+"""

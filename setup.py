@@ -1,0 +1,51 @@
+"""ament_python package ifir_ros: builds with colcon on a ROS machine and installs with pip elsewhere."""
+from glob import glob
+
+from setuptools import setup
+
+PACKAGE = 'ifir_ros'
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=['ifir_ros', 'ifir_ros.core', 'ifir_ros.runtime', 'ifir_ros.nodes', 'sim_bridge'],
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+    ],
+    package_data={'ifir_ros': ['config/*.yaml']},
+    python_requires='>=3.10',
+    install_requires=[
+        'numpy>=1.24',
+        'scipy>=1.10',
+        'pyyaml>=6',
+        'osqp>=1.0',
+        'daqp>=0.6',
+        'piqp>=0.4',
+        'clarabel>=0.9',
+        'mujoco>=3.3',
+        'matplotlib>=3.7',
+        'rosbags>=0.10',
+    ],
+    extras_require={
+        'ros': ['ros-jazzy-rclpy', 'ros-jazzy-common-interfaces', 'ros-jazzy-rmw-fastrtps-cpp'],
+        'test': ['pytest>=7', 'hypothesis>=6', 'pyvrft==1.2'],
+    },
+    zip_safe=True,
+    maintainer='ifir_ros developers',
+    maintainer_email='ifir_ros@example.com',
+    description='Passive data-driven iFIR velocity control for torque-controlled arms, with ROS 2 nodes.',
+    license='BSD-3-Clause',
+    entry_points={
+        'console_scripts': [
+            'ifir_train = ifir_ros.train_cli:main',
+            'ifir_experiment = ifir_ros.experiment_cli:main',
+            'ifir_launch = ifir_ros.launcher:main',
+            'ifir_bridge = ifir_ros.nodes.bridge:main',
+            'ifir_controller = ifir_ros.nodes.controller:main',
+            'ifir_probe = ifir_ros.nodes.probe:main',
+            'ifir_trainer = ifir_ros.nodes.trainer:main',
+        ],
+    },
+)

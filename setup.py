@@ -8,13 +8,13 @@ PACKAGE = 'ifir_ros'
 setup(
     name=PACKAGE,
     version='0.1.0',
-    packages=['ifir_ros', 'ifir_ros.core', 'ifir_ros.runtime', 'ifir_ros.nodes', 'sim_bridge'],
+    packages=['ifir_ros', 'ifir_ros.core', 'ifir_ros.runtime', 'ifir_ros.nodes', 'ifir_ros.experiment',
+              'sim_bridge'],
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
     ],
-    package_data={'ifir_ros': ['config/*.yaml']},
     python_requires='>=3.10',
     install_requires=[
         'numpy>=1.24',

@@ -1,0 +1,143 @@
+# bridge.py - the pure logic of the simulator bridge node (command validation, hold, time modes)
+"""Bridge core: what stands between the ``effort_controller/commands`` topic and `Fr3Sim`.
+
+Like franka_ros2's JointGroupEffortController, invalid commands (wrong length, non-finite) are
+dropped and counted, and the last valid command is held (zero-order hold). In ``realtime`` mode a
+command older than ``command_timeout`` aborts with ``communication_constraints_violation`` (the
+robot's own rule: 20 lost 1 ms ticks); in ``lockstep`` mode the simulator advances a control period
+only once the command for it has arrived, so a run does not depend on process scheduling.
+"""
+import numpy as np
+
+from ifir_ros.core.errors import InputError
+
+__all__ = ['BridgeCore', 'TIME_MODES', 'COMM_LOSS']
+
+TIME_MODES = ('realtime', 'lockstep')
+COMM_LOSS = 'communication_constraints_violation'
+
+
+class BridgeCore:
+    """Command gate and clock of the simulated robot.
+
+    Parameters
+    ----------
+    sim : Fr3Sim-like
+        ``step(tau) -> state``, ``reset(pose)``, ``recover()``, ``error``.
+    time_mode : {'realtime', 'lockstep'}
+    command_timeout : float
+        [s] realtime mode: abort when no valid command arrived for this long (default 20 ms).
+    n_joints : int
+        Expected command length.
+    dt : float
+        Simulator step [s] (1 ms).
+    """
+
+    def __init__(self, sim, time_mode='realtime', command_timeout=0.020, n_joints=7, dt=0.001):
+        if time_mode not in TIME_MODES:
+            raise InputError('time_mode', f'expected one of {TIME_MODES}, got {time_mode!r}')
+        if not np.isfinite(command_timeout) or command_timeout <= 0:
+            raise InputError('command_timeout', f'must be > 0, got {command_timeout}')
+        if not np.isfinite(dt) or dt <= 0:
+            raise InputError('dt', f'must be > 0, got {dt}')
+        self.sim = sim
+        self.time_mode = time_mode
+        self.command_timeout = float(command_timeout)
+        self.n_joints = int(n_joints)
+        self.dt = float(dt)
+        self.dropped = {'wrong_length': 0, 'non_finite': 0}
+        self.last_drop_reason = None
+        self._clear()
+
+    def _clear(self):
+        self.command = np.zeros(self.n_joints)
+        self.has_command = False
+        self.ticks_since_command = 0
+        self.ticks = 0
+        self.commands = 0
+        self._error = None
+        self.state = None
+
+    @property
+    def timeout_ticks(self):
+        """Ticks without a command that trigger communication loss (realtime mode)."""
+        return int(round(self.command_timeout / self.dt))
+
+    @property
+    def error(self):
+        """None, or the abort's name (the bridge's own communication loss or the simulator's)."""
+        return self._error or getattr(self.sim, 'error', None)
+
+    def on_command(self, values):
+        """Accept a torque command (7,) [Nm]; returns False (and counts why) when it is dropped."""
+        try:
+            tau = np.asarray(values, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            tau = np.full(1, np.nan)
+        if tau.size != self.n_joints:
+            return self._drop('wrong_length')
+        if not np.all(np.isfinite(tau)):
+            return self._drop('non_finite')
+        self.command = tau.copy()
+        self.has_command = True
+        self.ticks_since_command = 0
+        self.commands += 1
+        return True
+
+    def _drop(self, reason):
+        self.dropped[reason] += 1
+        self.last_drop_reason = reason
+        return False
+
+    def ready_to_advance(self, control_period_ticks):
+        """Lockstep gate: True while the held command still covers the current control period.
+
+        A command covers the ``control_period_ticks`` ticks that follow its arrival; before the
+        first command nothing advances. Realtime mode always advances (the wall clock rules).
+        """
+        if self.time_mode == 'realtime':
+            return True
+        if control_period_ticks < 1:
+            raise InputError('control_period_ticks', 'must be >= 1')
+        return self.has_command and self.ticks_since_command < control_period_ticks
+
+    def tick(self):
+        """One 1 ms simulator step with the held command; returns the simulator state.
+
+        Realtime mode aborts with communication loss once ``timeout_ticks`` ticks passed without a
+        valid command (only after the first command: a bridge waiting for its controller is fine).
+        """
+        if (self.time_mode == 'realtime' and self.has_command and self._error is None
+                and self.ticks_since_command >= self.timeout_ticks):
+            self._abort(COMM_LOSS)
+        tau = np.zeros(self.n_joints) if self.error else self.command
+        self.state = self.sim.step(tau)
+        self.ticks += 1
+        self.ticks_since_command += 1
+        return self.state
+
+    def _abort(self, reason):
+        self._error = reason
+        # Let the simulator brake when it offers an abort hook; otherwise zero torque is sent.
+        abort = getattr(self.sim, 'abort', None)
+        if callable(abort):
+            abort(reason)
+
+    def reset(self, pose):
+        """Reset the simulator to a named pose and forget the held command and any error."""
+        self.sim.reset(pose)
+        self._clear()
+
+    def recover(self):
+        """Clear an abort (simulator recovery); the held command restarts at zero."""
+        self.sim.recover()
+        self.command = np.zeros(self.n_joints)
+        self.has_command = False
+        self.ticks_since_command = 0
+        self._error = None
+
+    def diagnostics(self):
+        """Dict: ticks, commands, dropped counts by reason, last drop reason, error, time_mode."""
+        return {'ticks': self.ticks, 'commands': self.commands, 'dropped': dict(self.dropped),
+                'last_drop_reason': self.last_drop_reason, 'error': self.error,
+                'time_mode': self.time_mode}

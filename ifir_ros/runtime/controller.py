@@ -1,0 +1,636 @@
+# controller.py - the velocity controller runtime driven by the controller node and the embedded runner
+"""Velocity controller runtime: references, state averaging, tasks, hot swap, safety and diagnostics.
+
+`VelocityControllerRuntime` is a plain object: the controller node converts messages to arrays and
+calls `on_state` (1 kHz), `on_joint_reference` / `on_twist_reference` and `tick` (at ``rate_hz``);
+the embedded runner calls the very same methods in lockstep with the simulator. Nothing here
+imports rclpy or mujoco.
+
+Torque layout: ``tau (7,)`` joint torque without gravity [Nm], joints ``fr3_joint1..7``.
+"""
+from dataclasses import dataclass, field
+import importlib
+
+import numpy as np
+
+from ifir_ros.core.errors import InputError, NotPassiveError
+
+__all__ = ['ControllerConfig', 'VelocityControllerRuntime', 'TaskGains', 'pose_task_torque',
+           'orientation_error', 'load_kinematics']
+
+SPACES = ('joint', 'cartesian')
+MODES = ('ifir', 'pid', 'hold')
+# Same-kind swaps and kind changes are both bumpless; after a kind change to a law without
+# integral action the absorbed offset bleeds out with this time constant [s] by default.
+_DEFAULT_POSTURE_KP = (600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0)
+_DEFAULT_POSTURE_KD = (50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 5.0)
+
+
+def load_kinematics(kinematics=None):
+    """Return the kinematics provider (module-like: forward_kinematics, jacobian, limits).
+
+    Parameters
+    ----------
+    kinematics : module or object, optional
+        Anything with ``forward_kinematics(q) -> (4, 4)``, ``jacobian(q) -> (6, 7)``, ``JOINT_NAMES``,
+        ``Q_MIN``, ``Q_MAX``, ``DQ_MAX``, ``TAU_MAX``. Default: ``ifir_ros.core.kinematics``.
+    """
+    if kinematics is not None:
+        return kinematics
+    return importlib.import_module('ifir_ros.core.kinematics')
+
+
+def _vector(name, value, n, nonneg=True):
+    """Broadcast a scalar or length-n sequence to a finite (n,) float array; InputError names the field."""
+    try:
+        arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
+    except (ValueError, TypeError):
+        raise InputError(name, f'expected a scalar or {n} numbers, got {value!r}') from None
+    if not np.all(np.isfinite(arr)):
+        raise InputError(name, 'must be finite')
+    if nonneg and np.any(arr < 0):
+        raise InputError(name, 'must be >= 0')
+    return arr
+
+
+def _positive(name, value):
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise InputError(name, f'expected a number, got {value!r}') from None
+    if not np.isfinite(value) or value <= 0:
+        raise InputError(name, f'must be a finite number > 0, got {value}')
+    return value
+
+
+@dataclass(frozen=True)
+class TaskGains:
+    """Gains of the passive orientation and null-space tasks (shared by controller and probe).
+
+    Attributes
+    ----------
+    orientation_kp, orientation_kd : (3,) ndarray
+        Rotational stiffness [Nm/rad] and damping [Nm s/rad] about base-frame axes.
+    nullspace_kp, nullspace_kd : (7,) ndarray
+        Joint stiffness [Nm/rad] (0 = damping only) and damping [Nm s/rad] in the null space.
+    """
+
+    orientation_kp: np.ndarray
+    orientation_kd: np.ndarray
+    nullspace_kp: np.ndarray
+    nullspace_kd: np.ndarray
+
+
+def orientation_error(R_ref, R):
+    """Rotation vector of ``R_ref R^T`` [rad], base frame, shape (3,) (zero when R == R_ref)."""
+    Re = R_ref @ R.T
+    cos_a = np.clip((np.trace(Re) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arccos(cos_a)
+    axis2 = np.array([Re[2, 1] - Re[1, 2], Re[0, 2] - Re[2, 0], Re[1, 0] - Re[0, 1]])
+    if angle < 1e-9:
+        return 0.5 * axis2
+    if np.pi - angle < 1e-6:
+        # Near pi the skew part vanishes: take the axis from the symmetric part.
+        k = int(np.argmax(np.diag(Re)))
+        axis = (Re[:, k] + np.eye(3)[:, k]) / np.sqrt(2.0 * (1.0 + Re[k, k]))
+        return angle * axis
+    return angle / (2.0 * np.sin(angle)) * axis2
+
+
+def pose_task_torque(J, R, dq, q, R_ref, q_ref, gains):
+    """Orientation PD through J_w^T plus projected null-space posture torque, shape (7,) [Nm].
+
+    The null-space term uses the symmetric projector P = I - J^+ J, so its damping part
+    -P D P dq only ever removes energy (dq^T tau = -|P dq|_D^2 <= 0).
+
+    Parameters
+    ----------
+    J : (6, 7) ndarray
+        Flange Jacobian, linear rows first, base frame.
+    R : (3, 3) ndarray
+        Current flange orientation; ``R_ref`` the orientation to hold.
+    dq, q, q_ref : (7,) ndarray
+        Joint velocity [rad/s], position and null-space posture target [rad].
+    gains : TaskGains
+    """
+    Jw = J[3:]
+    omega = Jw @ dq
+    torque_o = gains.orientation_kp * orientation_error(R_ref, R) - gains.orientation_kd * omega
+    P = np.eye(7) - np.linalg.pinv(J, rcond=1e-6) @ J
+    null = gains.nullspace_kp * (q_ref - q) - gains.nullspace_kd * (P @ dq)
+    return Jw.T @ torque_o + P @ null
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Validated configuration of `VelocityControllerRuntime` (errors name the field).
+
+    Attributes
+    ----------
+    space : {'joint', 'cartesian'}
+    joints : tuple of str
+        Joints controlled in joint space (the others hold their first measured pose by PD).
+    rate_hz : float
+        Controller rate [Hz]; a loaded file must have ts == 1/rate_hz.
+    mode : {'ifir', 'pid', 'hold'}
+    allow_non_passive : bool
+        Accept a controller whose passivity certificate fails.
+    reference_timeout, state_timeout : float
+        [s] A reference older than this is replaced by zero; state older than this gives the safe
+        torque -safe_damping * dq.
+    posture_kp, posture_kd : (7,) array_like
+        Joint PD posture gains [Nm/rad], [Nm s/rad] for the joints not controlled (and 'hold').
+    safe_damping : (7,) array_like, optional
+        Damping of the safe torque [Nm s/rad]; default posture_kd.
+    orientation_kp, orientation_kd : (3,) array_like
+        Cartesian orientation task [Nm/rad], [Nm s/rad].
+    nullspace_kp, nullspace_kd : (7,) array_like
+        Cartesian null-space task (kp = 0: damping only).
+    reference_dq_max : (7,) array_like, optional
+        Joint reference clamp [rad/s]; default DQ_MAX.
+    cartesian_speed_max : float
+        Cartesian reference speed clamp [m/s] (FR3 limit 3.0).
+    tau_max : (7,) array_like, optional
+        Torque saturation [Nm]; default TAU_MAX.
+    energy_bound : float
+        [J] If the energy supplied to the controller, -sum u.e.ts, exceeds it: fall back to 'hold'.
+    swap_bleed_tau : float
+        [s] decay of the offset absorbed by a kind-changing swap to a law without integral action.
+    diagnostics_window : int
+        Number of ticks in the rate / jitter / latency statistics.
+    """
+
+    space: str = 'joint'
+    joints: tuple = ('fr3_joint7',)
+    rate_hz: float = 200.0
+    mode: str = 'ifir'
+    allow_non_passive: bool = False
+    reference_timeout: float = 0.5
+    state_timeout: float = 0.01
+    posture_kp: tuple = _DEFAULT_POSTURE_KP
+    posture_kd: tuple = _DEFAULT_POSTURE_KD
+    safe_damping: tuple = None
+    orientation_kp: tuple = (30.0, 30.0, 30.0)
+    orientation_kd: tuple = (3.0, 3.0, 3.0)
+    nullspace_kp: tuple = (0.0,) * 7
+    nullspace_kd: tuple = (2.0,) * 7
+    reference_dq_max: tuple = None
+    cartesian_speed_max: float = 1.0
+    tau_max: tuple = None
+    energy_bound: float = 50.0
+    swap_bleed_tau: float = 0.5
+    diagnostics_window: int = 1000
+    kinematics: object = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self):
+        kin = load_kinematics(self.kinematics)
+        names = tuple(kin.JOINT_NAMES)
+        if self.space not in SPACES:
+            raise InputError('space', f'expected one of {SPACES}, got {self.space!r}')
+        if self.mode not in MODES:
+            raise InputError('mode', f'expected one of {MODES}, got {self.mode!r}')
+        joints = (self.joints,) if isinstance(self.joints, str) else tuple(self.joints)
+        if not joints or len(set(joints)) != len(joints):
+            raise InputError('joints', f'expected distinct joint names, got {joints!r}')
+        for j in joints:
+            if j not in names:
+                raise InputError('joints', f'unknown joint {j!r}; known: {names}')
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
+        set_('joints', joints)
+        set_('kinematics', kin)
+        for key in ('rate_hz', 'reference_timeout', 'state_timeout', 'cartesian_speed_max',
+                    'energy_bound', 'swap_bleed_tau'):
+            set_(key, _positive(key, getattr(self, key)))
+        if not isinstance(self.diagnostics_window, (int, np.integer)) or self.diagnostics_window < 2:
+            raise InputError('diagnostics_window', 'must be an integer >= 2')
+        if not isinstance(self.allow_non_passive, (bool, np.bool_)):
+            raise InputError('allow_non_passive', 'must be a bool')
+        defaults = {'safe_damping': self.posture_kd, 'reference_dq_max': kin.DQ_MAX,
+                    'tau_max': kin.TAU_MAX}
+        for key, n in (('posture_kp', 7), ('posture_kd', 7), ('safe_damping', 7),
+                       ('orientation_kp', 3), ('orientation_kd', 3), ('nullspace_kp', 7),
+                       ('nullspace_kd', 7), ('reference_dq_max', 7), ('tau_max', 7)):
+            value = getattr(self, key)
+            value = defaults[key] if value is None else value
+            set_(key, _vector(key, value, n))
+        if np.any(self.tau_max <= 0):
+            raise InputError('tau_max', 'must be > 0')
+
+    @property
+    def ts(self):
+        """Controller period 1/rate_hz [s]."""
+        return 1.0 / self.rate_hz
+
+    @property
+    def joint_indices(self):
+        """Indices (into fr3_joint1..7) of the controlled joints, in config order."""
+        names = list(self.kinematics.JOINT_NAMES)
+        return np.array([names.index(j) for j in self.joints], dtype=int)
+
+    @property
+    def task_gains(self):
+        """The orientation / null-space gains as a `TaskGains`."""
+        return TaskGains(self.orientation_kp, self.orientation_kd, self.nullspace_kp,
+                         self.nullspace_kd)
+
+
+def _psd(name, M):
+    M = np.atleast_2d(np.asarray(M, dtype=float))
+    if not np.allclose(M, M.T, atol=1e-12 * max(1.0, np.abs(M).max())):
+        return False, f'{name} is not symmetric'
+    eig = np.linalg.eigvalsh(0.5 * (M + M.T))
+    if eig.min() < -1e-9 * max(1.0, np.abs(eig).max()):
+        return False, f'{name} has a negative eigenvalue {eig.min():.3g}'
+    return True, ''
+
+
+def check_passivity(spec, certify=None):
+    """Re-check a controller spec's passivity; return (certified, reason).
+
+    iFIR: ``ifir_ros.core.passivity.certify(H, Gamma)``. PID: every discrete PID (plain or filtered
+    derivative) with symmetric PSD Kp, Ki, Kd has Re C(e^{jw}) = Kp + ts Ki / 2 + (>= 0) Kd term,
+    so the gains' PSD check is the certificate.
+    """
+    if spec.kind == 'pid':
+        for name in ('kp', 'ki', 'kd'):
+            ok, why = _psd(name, getattr(spec, name))
+            if not ok:
+                return False, why
+        return True, ''
+    if certify is None:
+        certify = importlib.import_module('ifir_ros.core.passivity').certify
+    cert = certify(spec.H, spec.Gamma)
+    if not cert.certified:
+        return False, f'passivity certificate fails: min_eig_F = {cert.min_eig_F:.3g}'
+    return True, ''
+
+
+class _RateStats:
+    """Ring buffers of tick periods and latencies for diagnostics."""
+
+    def __init__(self, window):
+        self.periods = np.full(window, np.nan)
+        self.latencies = np.full(window, np.nan)
+        self.i = 0
+        self.last_t = None
+
+    def add(self, t, latency):
+        k = self.i % self.periods.size
+        self.periods[k] = np.nan if self.last_t is None else t - self.last_t
+        self.latencies[k] = latency
+        self.last_t = t
+        self.i += 1
+
+
+class VelocityControllerRuntime:
+    """Velocity control of the FR3 by an iFIR or PID law, joint or Cartesian space.
+
+    Parameters
+    ----------
+    config : ControllerConfig
+    controller_factory : callable, optional
+        ``spec -> controller`` (objects with step/reset/swap); default
+        ``ifir_ros.core.files.make_controller``.
+    certify : callable, optional
+        ``(H, Gamma) -> Certificate``; default ``ifir_ros.core.passivity.certify``.
+    """
+
+    def __init__(self, config, controller_factory=None, certify=None):
+        if not isinstance(config, ControllerConfig):
+            raise InputError('config', 'expected a ControllerConfig')
+        self.config = config
+        self.kin = config.kinematics
+        self._factory = controller_factory
+        self._certify = certify
+        self._idx = config.joint_indices
+        self.nc = len(self._idx) if config.space == 'joint' else 3
+        self.mode = config.mode
+        self.controller = None
+        self.spec = None
+        self._stats = _RateStats(config.diagnostics_window)
+        self.faults = []
+        self.counts = {k: 0 for k in ('ticks', 'states', 'references', 'reference_clamped',
+                                      'reference_timeouts', 'state_timeouts', 'swaps',
+                                      'rejected_loads', 'saturated')}
+        self.energy = 0.0
+        self._reset_signals()
+
+    # ----------------------------------------------------------------- state and references
+    def _reset_signals(self):
+        self._q = None
+        self._dq = None
+        self._t_state = None
+        self._dq_sum = np.zeros(7)
+        self._n_avg = 0
+        self._dq_avg = np.zeros(7)
+        self._q0 = None
+        self._R0 = None
+        self._q_hold = None
+        self._r = np.zeros(self.nc)
+        self._t_ref = None
+        self._stale = False
+        self._ref_timed_out = False
+        self._offset = np.zeros(self.nc)
+        self._offset_decays = False
+        self._e_hist = []
+        self.last_u = np.zeros(self.nc)
+        self.last_e = np.zeros(self.nc)
+        self.last_y = np.zeros(self.nc)
+        self.last_r = np.zeros(self.nc)
+        self.last_tau = np.zeros(7)
+        self.state_timed_out = False
+
+    def on_state(self, t, q, dq):
+        """Take one measured joint state (1 kHz). q [rad], dq [rad/s], shape (7,) each."""
+        q = np.asarray(q, dtype=float).reshape(-1)
+        dq = np.asarray(dq, dtype=float).reshape(-1)
+        if q.size != 7 or dq.size != 7:
+            raise InputError('state', f'expected 7 positions and velocities, got {q.size}, {dq.size}')
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            raise InputError('state', 'non-finite joint state')
+        self._q, self._dq, self._t_state = q, dq, float(t)
+        self._dq_sum += dq
+        self._n_avg += 1
+        self.counts['states'] += 1
+        if self._q0 is None:
+            self._capture_pose(q)
+
+    def _capture_pose(self, q):
+        self._q0 = q.copy()
+        self._q_hold = q.copy()
+        self._R0 = np.asarray(self.kin.forward_kinematics(q))[:3, :3].copy()
+
+    def on_joint_reference(self, t, names, velocities):
+        """Set the joint velocity reference [rad/s].
+
+        Parameters
+        ----------
+        t : float
+            Receive time [s].
+        names : sequence of str or None
+            Joint names of ``velocities`` (any order, JointState style); None: ``velocities`` is in
+            config ``joints`` order (Float64MultiArray style). Known joints that are not controlled
+            are ignored; controlled joints not named keep zero.
+        velocities : (n,) array_like
+        """
+        if self.config.space != 'joint':
+            raise InputError('reference', 'joint velocity reference given to a Cartesian controller')
+        v = np.asarray(velocities, dtype=float).reshape(-1)
+        if not np.all(np.isfinite(v)):
+            raise InputError('velocity', 'non-finite reference')
+        r = np.zeros(self.nc)
+        if names is None or len(names) == 0:
+            if v.size != self.nc:
+                raise InputError('velocity', f'expected {self.nc} values, got {v.size}')
+            r = v.copy()
+        else:
+            if len(names) != v.size:
+                raise InputError('velocity', f'{len(names)} names but {v.size} velocities')
+            known = list(self.kin.JOINT_NAMES)
+            for name, value in zip(names, v):
+                if name not in known:
+                    raise InputError('name', f'unknown joint {name!r}')
+                if name in self.config.joints:
+                    r[self.config.joints.index(name)] = value
+        lim = self.config.reference_dq_max[self._idx]
+        self._set_reference(t, np.clip(r, -lim, lim), np.any(np.abs(r) > lim))
+
+    def on_twist_reference(self, t, v):
+        """Set the Cartesian linear velocity reference v (3,) [m/s], base frame (speed-clamped)."""
+        if self.config.space != 'cartesian':
+            raise InputError('reference', 'twist reference given to a joint-space controller')
+        v = np.asarray(v, dtype=float).reshape(-1)
+        if v.size != 3 or not np.all(np.isfinite(v)):
+            raise InputError('twist', f'expected 3 finite values, got {v!r}')
+        speed = np.linalg.norm(v)
+        vmax = self.config.cartesian_speed_max
+        clamped = speed > vmax
+        self._set_reference(t, v * (vmax / speed) if clamped else v.copy(), clamped)
+
+    def _set_reference(self, t, r, clamped):
+        self._r = r
+        self._t_ref = float(t)
+        self._ref_timed_out = False
+        self.counts['references'] += 1
+        self.counts['reference_clamped'] += int(bool(clamped))
+        self.reference_clamped = bool(clamped)
+
+    def reference(self, t):
+        """The reference in force at time t, (nc,) (zero after reference_timeout)."""
+        if self._t_ref is None or t - self._t_ref > self.config.reference_timeout:
+            if self._t_ref is not None and not self._ref_timed_out:
+                self._ref_timed_out = True
+                self.counts['reference_timeouts'] += 1
+            return np.zeros(self.nc)
+        return self._r
+
+    # ----------------------------------------------------------------- controller loading
+    def _make(self, spec):
+        if self._factory is None:
+            self._factory = importlib.import_module('ifir_ros.core.files').make_controller
+        return self._factory(spec)
+
+    def _check(self, spec):
+        if spec.kind not in ('ifir', 'pid'):
+            raise InputError('kind', f'expected ifir or pid, got {spec.kind!r}')
+        if abs(float(spec.ts) - self.config.ts) > 1e-9 * self.config.ts:
+            raise InputError('ts', f'controller file has ts = {spec.ts} s but the controller runs at '
+                             f'{self.config.rate_hz} Hz (ts = {self.config.ts} s); retrain or change '
+                             'rate_hz')
+        if int(spec.nc) != self.nc:
+            raise InputError('nc', f'controller has nc = {spec.nc}, this {self.config.space} '
+                             f'controller needs {self.nc}')
+        ok, why = check_passivity(spec, self._certify)
+        if not ok and not self.config.allow_non_passive:
+            self.counts['rejected_loads'] += 1
+            raise NotPassiveError(f'refusing controller: {why} (set allow_non_passive to override)')
+        self.passive = ok
+
+    def load(self, spec):
+        """Load a controller spec (fresh state). Raises NotPassiveError or InputError (ts, nc, kind)."""
+        self._check(spec)
+        self.controller = self._make(spec)
+        self.spec = spec
+        self._offset = np.zeros(self.nc)
+        self._e_hist = []
+        if self.mode == 'hold':
+            return
+        self.mode = spec.kind
+
+    def swap(self, spec):
+        """Hot swap to a new spec, bumpless: the next torque differs only by the new law's increment.
+
+        Same kind: the controller's own bumpless ``swap``. Kind change: a new controller is primed
+        on the recent error history and the difference to the last output is absorbed as an
+        integral-like offset (constant if the new law integrates, else bled out by swap_bleed_tau).
+        """
+        if self.controller is None:
+            self.load(spec)
+            return
+        self._check(spec)
+        if spec.kind == self.spec.kind:
+            if spec.kind == 'ifir':
+                self.controller.swap(spec.H, spec.Gamma)
+            else:
+                self.controller.swap(spec.kp, spec.ki, spec.kd)
+        else:
+            new = self._make(spec)
+            u_new = np.zeros(self.nc)
+            for e in self._e_hist:
+                u_new = np.asarray(new.step(e), dtype=float).reshape(-1)
+            self._offset = self.last_u - u_new if self._e_hist else self._offset
+            integrates = np.any(np.asarray(spec.Gamma if spec.kind == 'ifir' else spec.ki) != 0)
+            self._offset_decays = not integrates
+            self.controller = new
+        self.spec = spec
+        self.counts['swaps'] += 1
+        if self.mode != 'hold':
+            self.mode = spec.kind
+
+    def set_mode(self, mode):
+        """Switch mode; 'ifir'/'pid' need a loaded controller of that kind."""
+        if mode not in MODES:
+            raise InputError('mode', f'expected one of {MODES}, got {mode!r}')
+        if mode != 'hold' and (self.spec is None or self.spec.kind != mode):
+            raise InputError('mode', f'no {mode} controller loaded')
+        if mode == 'hold' and self.mode != 'hold':
+            self._enter_hold()
+        elif mode != 'hold' and self.mode == 'hold':
+            self.controller.reset()
+            self._offset = np.zeros(self.nc)
+            self._e_hist = []
+        self.mode = mode
+
+    def _enter_hold(self):
+        if self._q is not None:
+            self._q_hold = self._q.copy()
+        if self.controller is not None:
+            self.controller.reset()
+        self._offset = np.zeros(self.nc)
+        self._e_hist = []
+        self.mode = 'hold'
+
+    # ----------------------------------------------------------------- the control tick
+    def tick(self, t):
+        """One controller period at time t [s]; returns the joint torque command tau (7,) [Nm]."""
+        t = float(t)
+        latency = np.nan if self._t_state is None else t - self._t_state
+        self._stats.add(t, latency)
+        self.counts['ticks'] += 1
+        if self._n_avg:
+            self._dq_avg = self._dq_sum / self._n_avg
+        self._dq_sum[:] = 0.0
+        self._n_avg = 0
+        if self._t_state is None or latency > self.config.state_timeout:
+            tau = self._safe_torque()
+        else:
+            if self._stale:
+                self._resume()
+            tau = self._control(t)
+        return self._saturate(tau)
+
+    def _safe_torque(self):
+        if not self._stale:
+            self._stale = True
+            self.counts['state_timeouts'] += 1
+        self.state_timed_out = True
+        if self._dq is None:
+            return np.zeros(7)
+        return -self.config.safe_damping * self._dq
+
+    def _resume(self):
+        # Fresh start after a state gap: stale errors must not feed the integrator.
+        self._stale = False
+        self.state_timed_out = False
+        if self.controller is not None:
+            self.controller.reset()
+        self._offset = np.zeros(self.nc)
+        self._e_hist = []
+
+    def _posture(self, q_ref, mask):
+        tau = self.config.posture_kp * (q_ref - self._q) - self.config.posture_kd * self._dq
+        return np.where(mask, tau, 0.0)
+
+    def _control(self, t):
+        cfg = self.config
+        if self.mode == 'hold' or self.controller is None:
+            return self._posture(self._q_hold, np.ones(7, bool))
+        r = self.reference(t)
+        if cfg.space == 'joint':
+            y = self._dq_avg[self._idx]
+        else:
+            J = np.asarray(self.kin.jacobian(self._q))
+            y = J[:3] @ self._dq_avg
+        e = r - y
+        u = self._step(r, y, e)
+        if self.mode == 'hold':  # the energy monitor tripped inside _step
+            return self._posture(self._q_hold, np.ones(7, bool))
+        if cfg.space == 'joint':
+            mask = np.ones(7, bool)
+            mask[self._idx] = False
+            tau = self._posture(self._q0, mask)
+            tau[self._idx] += u
+            return tau
+        R = np.asarray(self.kin.forward_kinematics(self._q))[:3, :3]
+        return J[:3].T @ u + pose_task_torque(J, R, self._dq, self._q, self._R0, self._q0,
+                                              cfg.task_gains)
+
+    def _step(self, r, y, e):
+        cfg = self.config
+        u = np.asarray(self.controller.step(e), dtype=float).reshape(-1) + self._offset
+        if self._offset_decays:
+            self._offset *= np.exp(-cfg.ts / cfg.swap_bleed_tau)
+        if not np.all(np.isfinite(u)):
+            self._fault('non_finite_output')
+            self._enter_hold()
+            return np.zeros(self.nc)
+        self._e_hist.append(e.copy())
+        if len(self._e_hist) > self._history_length():
+            self._e_hist.pop(0)
+        self.energy += float(u @ e) * cfg.ts
+        self.last_u, self.last_e, self.last_y, self.last_r = u, e, y, r
+        if -self.energy > cfg.energy_bound:
+            self._fault(f'energy_bound: energy supplied {self.energy:.3g} J < -{cfg.energy_bound} J')
+            self._enter_hold()
+        return u
+
+    def _history_length(self):
+        m = getattr(self.controller, 'order', None)
+        return int(m) if m else 3
+
+    def _fault(self, reason):
+        self.faults.append(reason)
+
+    def _saturate(self, tau):
+        lim = self.config.tau_max
+        if not np.all(np.isfinite(tau)):
+            self._fault('non_finite_torque')
+            tau = np.zeros(7)
+        sat = np.clip(tau, -lim, lim)
+        self.counts['saturated'] += int(np.any(sat != tau))
+        self.last_tau = sat
+        return sat
+
+    # ----------------------------------------------------------------- diagnostics
+    def diagnostics(self):
+        """Dict of run statistics.
+
+        Keys: rate_hz (achieved, 1/mean period), jitter_p99 [s] (p99 of |period - nominal|),
+        latency_mean / latency_p99 [s] (tick time minus the newest state's time), energy [J],
+        mode, faults (list of str), state_timed_out, counts (dict).
+        """
+        periods = self._stats.periods[np.isfinite(self._stats.periods)]
+        lat = self._stats.latencies[np.isfinite(self._stats.latencies)]
+        rate = 1.0 / periods.mean() if periods.size and periods.mean() > 0 else float('nan')
+        jitter = np.percentile(np.abs(periods - self.config.ts), 99) if periods.size else float('nan')
+        return {
+            'rate_hz': float(rate),
+            'jitter_p99': float(jitter),
+            'latency_mean': float(lat.mean()) if lat.size else float('nan'),
+            'latency_p99': float(np.percentile(lat, 99)) if lat.size else float('nan'),
+            'energy': float(self.energy),
+            'mode': self.mode,
+            'faults': list(self.faults),
+            'state_timed_out': bool(self.state_timed_out),
+            'counts': dict(self.counts),
+        }

@@ -1,0 +1,263 @@
+# recording.py - kill-safe rosbag2 (MCAP) + .npz recording of probe data, and reading it back
+"""Probe recording that survives the process being killed.
+
+The bag directory holds one MCAP file per ``roll_period`` (1 s) of data. A chunk is written as a
+complete, closed MCAP file in a hidden staging directory, moved into the bag directory, and only
+then is ``metadata.yaml`` rewritten (temp file + ``os.replace``) to list it. So at every instant the
+directory is a valid rosbag2 bag, missing at most the chunk in progress. The ``.npz`` of
+CONTRACTS.md is rewritten atomically after every chunk too.
+
+Topics: ``probe/u`` and ``probe/y`` (std_msgs/msg/Float64MultiArray) and ``probe/joint_states``
+(sensor_msgs/msg/JointState: position q, velocity dq, effort tau), all stamped with the sample time.
+"""
+import json
+import os
+from pathlib import Path
+import shutil
+
+import numpy as np
+import yaml
+
+from ifir_ros.core.errors import InputError
+
+__all__ = ['ProbeRecorder', 'read_probe_bag', 'TOPICS']
+
+TOPICS = {'u': 'probe/u', 'y': 'probe/y', 'joint_states': 'probe/joint_states'}
+_F64 = 'std_msgs/msg/Float64MultiArray'
+_JS = 'sensor_msgs/msg/JointState'
+_JOINT_NAMES = tuple(f'fr3_joint{i}' for i in range(1, 8))
+
+
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _ns(t):
+    return int(round(float(t) * 1e9))
+
+
+def _atomic_text(path, text):
+    tmp = path.with_name(path.name + '.tmp')
+    with open(tmp, 'w', encoding='utf8') as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+class ProbeRecorder:
+    """Stream probe samples into a kill-safe rosbag2 MCAP directory and a .npz.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Bag directory to create (must not exist, or be empty).
+    npz_path : str or Path, optional
+        Default ``out_dir/probe.npz``.
+    ts : float
+        Sample period written to the .npz [s].
+    roll_period : float
+        [s] of sample time per MCAP file (what a kill can lose at most).
+    """
+
+    def __init__(self, out_dir, npz_path=None, ts=0.001, roll_period=1.0):
+        self.path = Path(out_dir)
+        if self.path.exists() and any(self.path.iterdir()):
+            raise InputError('out_dir', f'{self.path} exists and is not empty')
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.npz_path = Path(npz_path) if npz_path is not None else self.path / 'probe.npz'
+        self.ts = float(ts)
+        self.roll_period = float(roll_period)
+        self.store = _typestore()
+        self._chunk = []
+        self._chunk_t0 = None
+        self._files = []       # per closed file: dict(path, start, end, count)
+        self._topic_meta = None
+        self._counts = {topic: 0 for topic in TOPICS.values()}
+        self._u, self._y = [], []
+        self._segments = []
+        self.meta = {}
+        self.closed = False
+
+    def set_meta(self, meta):
+        """Metadata dict (JSON-serialisable) written with every flush."""
+        self.meta = dict(meta)
+
+    def start_segment(self):
+        """Mark the next sample as the start of a new segment."""
+        self._segments.append(len(self._u) + len(self._chunk))
+
+    def add(self, t, u, y, q, dq, tau):
+        """Append one sample: t [s], u (nc,), y (nc,), q, dq, tau (7,)."""
+        if self.closed:
+            raise InputError('recorder', 'already closed')
+        sample = (float(t), np.array(u, float).reshape(-1), np.array(y, float).reshape(-1),
+                  np.array(q, float).reshape(-1), np.array(dq, float).reshape(-1),
+                  np.array(tau, float).reshape(-1))
+        if self._chunk_t0 is None:
+            self._chunk_t0 = sample[0]
+        elif sample[0] - self._chunk_t0 >= self.roll_period - 1e-9:
+            self.flush()
+            self._chunk_t0 = sample[0]
+        self._chunk.append(sample)
+
+    def flush(self):
+        """Write the pending chunk as one closed MCAP file, then metadata.yaml and the .npz."""
+        if not self._chunk:
+            return
+        name = f'{self.path.name}_{len(self._files)}.mcap'
+        self._write_chunk(name)
+        for _, u, y, *_ in self._chunk:
+            self._u.append(u)
+            self._y.append(y)
+        self._chunk = []
+        self._chunk_t0 = None
+        self._write_metadata()
+        self._write_npz()
+
+    def _write_chunk(self, name):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        stage = self.path / '.staging'
+        shutil.rmtree(stage, ignore_errors=True)
+        writer = Writer(stage, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer.open()
+        conns = {topic: writer.add_connection(topic, _JS if key == 'joint_states' else _F64,
+                                              typestore=self.store)
+                 for key, topic in TOPICS.items()}
+        for t, u, y, q, dq, tau in self._chunk:
+            stamp = _ns(t)
+            writer.write(conns[TOPICS['u']], stamp, self._f64(u))
+            writer.write(conns[TOPICS['y']], stamp, self._f64(y))
+            writer.write(conns[TOPICS['joint_states']], stamp, self._joint_state(t, q, dq, tau))
+        writer.close()
+        info = yaml.safe_load((stage / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        if self._topic_meta is None:
+            self._topic_meta = [x['topic_metadata'] for x in info['topics_with_message_count']]
+        os.replace(stage / f'{stage.name}.mcap', self.path / name)
+        shutil.rmtree(stage, ignore_errors=True)
+        for x in info['topics_with_message_count']:
+            self._counts[x['topic_metadata']['name']] += x['message_count']
+        self._files.append({'path': name, 'start': _ns(self._chunk[0][0]),
+                            'end': _ns(self._chunk[-1][0]), 'count': 3 * len(self._chunk)})
+
+    def _f64(self, values):
+        msg = self.store.types[_F64]
+        layout = self.store.types['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0)
+        return self.store.serialize_cdr(msg(layout=layout, data=np.asarray(values, float)), _F64)
+
+    def _joint_state(self, t, q, dq, tau):
+        types = self.store.types
+        ns = _ns(t)
+        stamp = types['builtin_interfaces/msg/Time'](sec=ns // 10**9, nanosec=ns % 10**9)
+        header = types['std_msgs/msg/Header'](stamp=stamp, frame_id='')
+        msg = types[_JS](header=header, name=list(_JOINT_NAMES), position=q, velocity=dq,
+                         effort=tau)
+        return self.store.serialize_cdr(msg, _JS)
+
+    def _write_metadata(self):
+        start = self._files[0]['start']
+        end = self._files[-1]['end']
+        info = {
+            'version': 9,
+            'storage_identifier': 'mcap',
+            'relative_file_paths': [f['path'] for f in self._files],
+            'duration': {'nanoseconds': end - start},
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'message_count': sum(f['count'] for f in self._files),
+            'topics_with_message_count': [
+                {'topic_metadata': tm, 'message_count': self._counts[tm['name']]}
+                for tm in self._topic_meta],
+            'compression_format': '',
+            'compression_mode': '',
+            'files': [{'path': f['path'], 'starting_time': {'nanoseconds_since_epoch': f['start']},
+                       'duration': {'nanoseconds': f['end'] - f['start']},
+                       'message_count': f['count']} for f in self._files],
+            'custom_data': {'ifir_meta': json.dumps(self.meta),
+                            'ifir_segments': json.dumps(self._segments or [0]),
+                            'ifir_ts': repr(self.ts)},
+            'ros_distro': 'jazzy',
+        }
+        _atomic_text(self.path / 'metadata.yaml',
+                     yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False))
+
+    def _write_npz(self):
+        from ifir_ros.core.files import ProbeData, save_probe_data
+        u, y = np.vstack(self._u), np.vstack(self._y)
+        segments = np.array([s for s in (self._segments or [0]) if s < len(u)], dtype=np.int64)
+        save_probe_data(self.npz_path, ProbeData(u=u, y=y, ts=self.ts, segments=segments,
+                                                 meta=self.meta))
+
+    def close(self, meta=None, segments=None):
+        """Flush the last chunk. ``meta`` / ``segments`` (start indices) replace the running ones."""
+        if meta is not None:
+            self.set_meta(meta)
+        if segments is not None:
+            self._segments = [int(s) for s in segments]
+        self.flush()
+        if self._files:
+            self._write_metadata()
+            self._write_npz()
+        self.closed = True
+
+
+def read_probe_bag(path):
+    """Read a probe bag directory into ``ProbeData``.
+
+    Raises
+    ------
+    InputError
+        ``path`` when it is no readable bag; ``probe/u`` or ``probe/y`` when that topic is missing
+        or empty; ``probe/u`` when the two topics' lengths differ.
+    """
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.errors import ReaderError
+    from ifir_ros.core.files import ProbeData
+    path = Path(path)
+    if not (path / 'metadata.yaml').is_file():
+        raise InputError('path', f'{path} is not a rosbag2 directory (no metadata.yaml)')
+    store = _typestore()
+    try:
+        with Reader(path) as reader:
+            custom = _custom_data(path)
+            data = _read_topics(reader, store)
+    except (ReaderError, OSError, KeyError, yaml.YAMLError) as exc:
+        raise InputError('path', f'not a readable rosbag2 directory: {exc}') from None
+    u, y = data[TOPICS['u']], data[TOPICS['y']]
+    if len(u) != len(y):
+        raise InputError(TOPICS['u'], f'{len(u)} messages on probe/u but {len(y)} on probe/y')
+    meta = json.loads(custom.get('ifir_meta', '{}'))
+    segments = np.array(json.loads(custom.get('ifir_segments', '[0]')), dtype=np.int64)
+    ts = float(custom['ifir_ts']) if 'ifir_ts' in custom else _period(data['stamps'])
+    return ProbeData(u=np.vstack(u), y=np.vstack(y), ts=ts,
+                     segments=segments[segments < len(u)], meta=meta)
+
+
+def _custom_data(path):
+    """The bag's custom_data dict (the Reader does not expose it)."""
+    info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    return dict(info.get('custom_data') or {})
+
+
+def _read_topics(reader, store):
+    topics = {c.topic for c in reader.connections}
+    for name in (TOPICS['u'], TOPICS['y']):
+        if name not in topics:
+            raise InputError(name, f'topic missing from the bag (found {sorted(topics)})')
+    out = {TOPICS['u']: [], TOPICS['y']: [], 'stamps': []}
+    conns = [c for c in reader.connections if c.topic in (TOPICS['u'], TOPICS['y'])]
+    for conn, stamp, raw in reader.messages(connections=conns):
+        out[conn.topic].append(np.asarray(store.deserialize_cdr(raw, conn.msgtype).data, float))
+        if conn.topic == TOPICS['u']:
+            out['stamps'].append(stamp)
+    for name in (TOPICS['u'], TOPICS['y']):
+        if not out[name]:
+            raise InputError(name, 'topic has no messages')
+    return out
+
+
+def _period(stamps):
+    """Median sample period [s] from ns stamps, rounded to 1 us."""
+    if len(stamps) < 2:
+        return 0.001
+    return round(float(np.median(np.diff(stamps))) * 1e-9, 6)

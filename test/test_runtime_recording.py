@@ -1,0 +1,83 @@
+"""ProbeRecorder: kill-safe rosbag2 MCAP + .npz; read_probe_bag round trip and missing topics."""
+import shutil
+
+import numpy as np
+import pytest
+
+from ifir_ros.core.errors import InputError
+from ifir_ros.core.files import load_probe_data
+from ifir_ros.runtime.recording import ProbeRecorder, read_probe_bag
+
+N = 2600
+
+
+def samples(n=N):
+    rng = np.random.default_rng(3)
+    u, y = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    q, dq, tau = rng.normal(size=(n, 7)), rng.normal(size=(n, 7)), rng.normal(size=(n, 7))
+    return np.arange(n) * 0.001, u, y, q, dq, tau
+
+
+def test_killed_recording_stays_readable_and_round_trip(tmp_path):
+    t, u, y, q, dq, tau = samples()
+    rec = ProbeRecorder(tmp_path / 'bag')
+    rec.set_meta({'joints': ['fr3_joint7'], 'payload': 'strip'})
+    for k in range(N):
+        if k in (0, 1300):
+            rec.start_segment()
+        rec.add(t[k], u[k], y[k], q[k], dq[k], tau[k])
+    # "Kill": the directory as it is now, without close().
+    shutil.copytree(tmp_path / 'bag', tmp_path / 'killed')
+    data = read_probe_bag(tmp_path / 'killed')
+    n = len(data.u)
+    assert N - 1000 <= n < N                                 # at most one second lost
+    np.testing.assert_array_equal(data.u, u[:n])
+    np.testing.assert_array_equal(data.y, y[:n])
+    assert data.ts == 0.001 and data.meta['payload'] == 'strip'
+    np.testing.assert_array_equal(data.segments, [0, 1300])
+    npz = load_probe_data(tmp_path / 'killed' / 'probe.npz')
+    assert len(npz.u) >= N - 1000
+    np.testing.assert_array_equal(npz.u, u[:len(npz.u)])
+    rec.close()
+    full = read_probe_bag(tmp_path / 'bag')
+    np.testing.assert_array_equal(full.u, u)
+    np.testing.assert_array_equal(full.y, y)
+    np.testing.assert_array_equal(load_probe_data(tmp_path / 'bag' / 'probe.npz').y, y)
+
+
+def test_joint_states_topic_readable_by_rosbags(tmp_path):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    t, u, y, q, dq, tau = samples(300)
+    rec = ProbeRecorder(tmp_path / 'bag')
+    for k in range(300):
+        rec.add(t[k], u[k], y[k], q[k], dq[k], tau[k])
+    rec.close()
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(tmp_path / 'bag') as reader:
+        conns = [c for c in reader.connections if c.topic == 'probe/joint_states']
+        msgs = [(s, store.deserialize_cdr(raw, c.msgtype)) for c, s, raw in reader.messages(conns)]
+    assert len(msgs) == 300
+    stamp, msg = msgs[123]
+    assert stamp == 123_000_000 and msg.header.stamp.nanosec == 123_000_000
+    np.testing.assert_array_equal(msg.position, q[123])
+    np.testing.assert_array_equal(msg.effort, tau[123])
+    assert list(msg.name) == [f'fr3_joint{i}' for i in range(1, 8)]
+
+
+def test_missing_topic_is_a_clear_error(tmp_path):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    F64 = 'std_msgs/msg/Float64MultiArray'
+    with Writer(tmp_path / 'bag', version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        c = w.add_connection('probe/u', F64, typestore=store)
+        msg = store.types[F64](layout=store.types['std_msgs/msg/MultiArrayLayout'](dim=[],
+                               data_offset=0), data=np.zeros(1))
+        w.write(c, 0, store.serialize_cdr(msg, F64))
+    with pytest.raises(InputError) as err:
+        read_probe_bag(tmp_path / 'bag')
+    assert err.value.field == 'probe/y'
+    with pytest.raises(InputError) as err:
+        read_probe_bag(tmp_path / 'nothing')
+    assert err.value.field == 'path'

@@ -234,34 +234,22 @@ class ControllerConfig:
                          self.nullspace_kd)
 
 
-def _psd(name, M):
-    M = np.atleast_2d(np.asarray(M, dtype=float))
-    if not np.allclose(M, M.T, atol=1e-12 * max(1.0, np.abs(M).max())):
-        return False, f'{name} is not symmetric'
-    eig = np.linalg.eigvalsh(0.5 * (M + M.T))
-    if eig.min() < -1e-9 * max(1.0, np.abs(eig).max()):
-        return False, f'{name} has a negative eigenvalue {eig.min():.3g}'
-    return True, ''
-
-
 def check_passivity(spec, certify=None):
-    """Re-check a controller spec's passivity; return (certified, reason).
+    """Re-check a controller spec's passivity from its coefficients; return (certified, reason).
 
-    iFIR: ``ifir_ros.core.passivity.certify(H, Gamma)``. PID: every discrete PID (plain or filtered
-    derivative) with symmetric PSD Kp, Ki, Kd has Re C(e^{jw}) = Kp + ts Ki / 2 + (>= 0) Kd term,
-    so the gains' PSD check is the certificate.
+    Uses ``ifir_ros.core.verify.verify_controller`` (the one passivity check of the package) at
+    the file's recorded grid resolution or 2^16, whichever is finer: the file's own verdict is
+    never trusted, only its resolution. ``certify`` overrides the check (tests).
     """
-    if spec.kind == 'pid':
-        for name in ('kp', 'ki', 'kd'):
-            ok, why = _psd(name, getattr(spec, name))
-            if not ok:
-                return False, why
-        return True, ''
-    if certify is None:
-        certify = importlib.import_module('ifir_ros.core.passivity').certify
-    cert = certify(spec.H, spec.Gamma)
+    if certify is not None and spec.kind == 'ifir':
+        cert = certify(spec.H, spec.Gamma)
+    else:
+        from ..core.verify import verify_controller
+        grid = int((spec.passivity or {}).get('grid') or 0)
+        cert = verify_controller(spec, grid=min(max(grid, 2 ** 16), 2 ** 21))
     if not cert.certified:
-        return False, f'passivity certificate fails: min_eig_F = {cert.min_eig_F:.3g}'
+        return False, (f'passivity certificate fails: min eig F = {cert.min_eig_F:.3g}, '
+                       f'bound on [0, pi] = {cert.bound:.3g}')
     return True, ''
 
 

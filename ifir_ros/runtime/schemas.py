@@ -1,0 +1,136 @@
+"""Parameter schemas of the bridge, controller and probe nodes, and their mapping to runtime objects.
+
+The nodes declare these parameters (type, range, description) and the embedded runner reads the
+same sections of an experiment YAML through them, so a file means the same thing in both.
+"""
+from ..core.errors import InputError
+from ..core.params import Param, Schema
+from .controller import ControllerConfig
+from .probe import ProbeConfig
+
+_VEC7 = 'double[]'
+
+BRIDGE_SCHEMA = Schema('bridge', (
+    Param('time_mode', 'string', 'realtime', 'realtime: paced to the wall clock; lockstep: advance a '
+          'control period only when its command has arrived', choices=('realtime', 'lockstep')),
+    Param('lockstep_period_ticks', 'int', 5, 'lockstep: 1 ms ticks per command (5 for 200 Hz)', min=1,
+          max=1000),
+    Param('payload', 'string', 'strip', 'payload at the flange', choices=('none', 'strip', 'rigid')),
+    Param('pose', 'string', 'joint_space', 'named pose at start and on ~/reset'),
+    Param('seed', 'int', 0, 'seed of the measurement noise', min=0),
+    Param('command_timeout', 'double', 0.020, 'realtime: abort with communication loss after this long '
+          'without a command [s] (libfranka: 20 lost ticks)', min=0.001, max=1.0),
+    Param('strip_length', 'double', 1.0, 'strip length [m]', min=0.05, max=3.0),
+    Param('strip_width', 'double', 0.030, 'strip width [m] (vertical)', min=0.001, max=0.5),
+    Param('strip_thickness', 'double', 0.003, 'strip thickness [m] (bending direction)', min=1e-4, max=0.05),
+    Param('strip_youngs_modulus', 'double', 11.9e9, "strip Young's modulus [Pa] (beech)", min=1e6),
+    Param('strip_density', 'double', 720.0, 'strip density [kg/m^3]', min=1.0),
+    Param('strip_damping_ratio', 'double', 0.01, 'first-mode damping ratio of the strip', min=0.0, max=1.0),
+    Param('strip_segments', 'int', 10, 'hinge-chain segments', min=2, max=60),
+    Param('load_mass', 'double', 1.0, 'rigid load mass [kg]', min=0.0),
+    Param('load_com', 'double[]', [0.0, 0.0, 0.05], 'rigid load CoM in the flange frame [m]'),
+    Param('declare_load', 'bool', False, 'compensate the rigid load weight (a declared load)'),
+    Param('lowpass', 'bool', True, 'libfranka first-order command low-pass'),
+    Param('cutoff_hz', 'double', 100.0, 'low-pass cutoff [Hz]', min=1.0, max=1000.0),
+    Param('rate_limit', 'bool', True, 'libfranka torque rate limiter (1 Nm per tick; on by default in '
+          'libfranka Robot::control, limit_rate=true)'),
+    Param('abort_discontinuity', 'bool', True, 'abort on a torque jump above the rate limit'),
+    Param('q_noise_std', 'double', 0.0, 'joint position noise [rad]', min=0.0),
+    Param('q_resolution', 'double', 0.0, 'joint position quantisation [rad]', min=0.0),
+    Param('dq_noise_std', 'double', 0.0, 'joint velocity noise [rad/s]', min=0.0),
+    Param('dq_from_position', 'bool', False, 'dq as the backward difference of the measured q'),
+    Param('publish_twist', 'bool', True, 'publish the flange linear velocity (TwistStamped)'),
+))
+
+CONTROLLER_SCHEMA = Schema('controller', (
+    Param('mode', 'string', 'ifir', 'control law', choices=('ifir', 'pid', 'hold')),
+    Param('controller_file', 'string', '', 'controller YAML (CONTRACTS.md) for mode ifir'),
+    Param('pid_file', 'string', '', 'controller YAML for mode pid (default: controller_file)'),
+    Param('rate_hz', 'double', 200.0, 'control rate [Hz]; must equal 1/ts of the loaded file', min=1.0,
+          max=1000.0),
+    Param('space', 'string', 'joint', 'joint or cartesian velocity control', choices=('joint', 'cartesian')),
+    Param('joints', 'string[]', ['fr3_joint7'], 'joints controlled in joint space'),
+    Param('allow_non_passive', 'bool', False, 'accept a controller whose passivity certificate fails'),
+    Param('reference_stamped', 'bool', True, 'reference/twist is TwistStamped (false: Twist)'),
+    Param('reference_lockstep', 'bool', False, 'lockstep: wait for the reference of each tick'),
+    Param('reference_timeout', 'double', 0.5, 'a reference older than this becomes zero [s]', min=1e-3),
+    Param('state_timeout', 'double', 0.01, 'state older than this gives the safe torque [s]', min=1e-3),
+    Param('posture_kp', _VEC7, [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0],
+          'joint PD posture stiffness for the joints not controlled [Nm/rad]'),
+    Param('posture_kd', _VEC7, [50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 5.0],
+          'joint PD posture damping [Nm s/rad]'),
+    Param('orientation_kp', 'double[]', [30.0, 30.0, 30.0], 'Cartesian orientation stiffness [Nm/rad]'),
+    Param('orientation_kd', 'double[]', [3.0, 3.0, 3.0], 'Cartesian orientation damping [Nm s/rad]'),
+    Param('nullspace_kp', _VEC7, [0.0] * 7, 'Cartesian null-space stiffness (0: damping only)'),
+    Param('nullspace_kd', _VEC7, [2.0] * 7, 'Cartesian null-space damping [Nm s/rad]'),
+    Param('cartesian_speed_max', 'double', 1.0, 'Cartesian reference clamp [m/s]', min=1e-3, max=3.0),
+    Param('energy_bound', 'double', 50.0, 'passivity monitor: energy injected before falling back to '
+          'hold [J]', min=1e-6),
+    Param('diagnostics_period', 'double', 1.0, 'diagnostics publication period [s]', min=0.05),
+    Param('time_mode', 'string', 'realtime', "realtime: tick on the node's wall timer; lockstep: tick "
+          "on the state that completes a period (the bridge's time_mode)", choices=('realtime', 'lockstep')),
+))
+
+PROBE_SCHEMA = Schema('probe', (
+    Param('space', 'string', 'joint', 'joint or cartesian probing', choices=('joint', 'cartesian')),
+    Param('joints', 'string[]', ['fr3_joint7'], 'probed joints (joint space)'),
+    Param('duration', 'double', 0.0, 'recorded seconds (0: 180 joint, 60 Cartesian as the paper)', min=0.0),
+    Param('n_sines', 'int', 10, 'number of sines', min=1, max=100),
+    Param('w_min', 'double', 1.0, 'lowest excitation frequency [rad/s]', min=1e-3),
+    Param('w_max', 'double', 10.0, 'highest excitation frequency [rad/s]', min=1e-3),
+    Param('amplitude', 'double', 0.0, 'per-sine amplitude [rad or m] (0: largest within the limits)',
+          min=0.0),
+    Param('limit_margin', 'double', 0.3, 'margin to the joint limits [rad]', min=1e-3),
+    Param('velocity_fraction', 'double', 0.4, 'reference speed below this fraction of the limit',
+          min=1e-3, max=1.0),
+    Param('radius', 'double', 0.05, 'Cartesian offset bound [m] (0.05: 0.1 m diameter)', min=1e-3, max=0.3),
+    Param('kp', _VEC7, [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 40.0], 'joint PD stiffness [Nm/rad]'),
+    Param('kd', _VEC7, [50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 4.0], 'joint PD damping [Nm s/rad]'),
+    Param('cartesian_kp', 'double[]', [1500.0, 1500.0, 1500.0], 'Cartesian PD stiffness [N/m]'),
+    Param('cartesian_kd', 'double[]', [80.0, 80.0, 80.0], 'Cartesian PD damping [N s/m]'),
+    Param('settle_time', 'double', 1.0, 'unrecorded settling before each Cartesian segment [s]', min=0.0),
+    Param('out_dir', 'string', 'probe_data', 'where the bag and probe.npz are written'),
+))
+
+
+def _vec(values, name):
+    return tuple(float(v) for v in values[name])
+
+
+def controller_config(values):
+    """ControllerConfig from validated controller parameters."""
+    return ControllerConfig(
+        space=values['space'], joints=tuple(values['joints']), rate_hz=values['rate_hz'],
+        mode=values['mode'], allow_non_passive=values['allow_non_passive'],
+        reference_timeout=values['reference_timeout'], state_timeout=values['state_timeout'],
+        posture_kp=_vec(values, 'posture_kp'), posture_kd=_vec(values, 'posture_kd'),
+        orientation_kp=_vec(values, 'orientation_kp'), orientation_kd=_vec(values, 'orientation_kd'),
+        nullspace_kp=_vec(values, 'nullspace_kp'), nullspace_kd=_vec(values, 'nullspace_kd'),
+        cartesian_speed_max=values['cartesian_speed_max'], energy_bound=values['energy_bound'])
+
+
+def probe_config(values, payload='unknown'):
+    """ProbeConfig from validated probe parameters."""
+    return ProbeConfig(
+        space=values['space'], joints=tuple(values['joints']), duration=values['duration'] or None,
+        n_sines=values['n_sines'], w_min=values['w_min'], w_max=values['w_max'],
+        amplitude=values['amplitude'] or None, limit_margin=values['limit_margin'],
+        velocity_fraction=values['velocity_fraction'], radius=values['radius'],
+        kp=_vec(values, 'kp'), kd=_vec(values, 'kd'), cartesian_kp=_vec(values, 'cartesian_kp'),
+        cartesian_kd=_vec(values, 'cartesian_kd'), settle_time=values['settle_time'], payload=payload)
+
+
+_SIM_KEYS = ('payload', 'strip_length', 'strip_width', 'strip_thickness', 'strip_youngs_modulus',
+             'strip_density', 'strip_damping_ratio', 'strip_segments', 'load_mass', 'declare_load',
+             'lowpass', 'cutoff_hz', 'rate_limit', 'abort_discontinuity', 'q_noise_std',
+             'q_resolution', 'dq_noise_std', 'dq_from_position', 'seed')
+
+
+def sim_kwargs(values, **overrides):
+    """Keyword arguments of ``Fr3Sim`` from validated bridge parameters (plus overrides)."""
+    kwargs = {k: values[k] for k in _SIM_KEYS}
+    kwargs['load_com'] = tuple(values['load_com'])
+    if len(kwargs['load_com']) != 3:
+        raise InputError('load_com', 'expected 3 values')
+    kwargs.update(overrides)
+    return kwargs

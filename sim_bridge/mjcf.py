@@ -1,0 +1,200 @@
+"""MJCF generator for the FR3 with a payload (no hand-written XML; one generator for every case).
+
+The kinematic chain follows the modified-DH table: link i's frame is its parent's frame moved by
+RotX(alpha_i) TransX(a_i) TransZ(d_i), and joint i turns about the new z axis. Link inertials are given in
+these frames. Gravity compensation is ``gravcomp="1"`` on link1..7 (and on a payload only when its load is
+declared, as with libfranka's load settings); MuJoCo applies it as a passive force, so the actuator
+``ctrlrange`` never limits it. Contacts are disabled: the experiments have no contact and the strip may
+sweep through the base region.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ifir_ros.core.errors import InputError
+
+from . import fr3_data as fr3
+from .strip import StripParams
+
+_INTEGRATORS = ('discrete', 'implicitfast', 'implicit', 'Euler', 'RK4')
+
+
+@dataclass(frozen=True)
+class RigidLoad:
+    """A rigid load fixed to the flange, in flange coordinates.
+
+    Attributes
+    ----------
+    mass : float
+        [kg].
+    com : tuple of 3 float
+        Centre of mass in the flange frame [m].
+    inertia : tuple of 6 float
+        (Ixx, Iyy, Izz, Ixy, Ixz, Iyz) about the CoM [kg m^2].
+    """
+
+    mass: float = 1.0
+    com: tuple = (0.0, 0.0, 0.05)
+    inertia: tuple = (2e-3, 2e-3, 1e-3, 0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        if not np.isfinite(self.mass) or self.mass <= 0:
+            raise InputError('load_mass', f'must be positive, got {self.mass!r}')
+        if np.shape(self.com) != (3,) or not np.all(np.isfinite(self.com)):
+            raise InputError('load_com', 'must be 3 finite numbers [m]')
+        if np.shape(self.inertia) != (6,) or not np.all(np.isfinite(self.inertia)):
+            raise InputError('load_inertia', 'must be 6 finite numbers (Ixx Iyy Izz Ixy Ixz Iyz)')
+        ixx, iyy, izz, ixy, ixz, iyz = self.inertia
+        mat = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        if np.linalg.eigvalsh(mat).min() <= 0:
+            raise InputError('load_inertia', 'must be positive definite')
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """Everything the generator needs; see :class:`sim_bridge.Fr3Sim` for the meaning of each."""
+
+    payload: str = 'strip'
+    strip: StripParams = field(default_factory=StripParams)
+    load: RigidLoad = field(default_factory=RigidLoad)
+    declare_load: bool = False
+    timestep: float = 1e-3
+    integrator: str = 'discrete'
+    damping_scale: float = 1.0
+    friction_scale: float = 1.0
+    saturate: bool = True
+
+    def __post_init__(self):
+        if self.payload not in ('none', 'strip', 'rigid'):
+            raise InputError('payload', f'must be "none", "strip" or "rigid", got {self.payload!r}')
+        if self.integrator not in _INTEGRATORS:
+            raise InputError('integrator', f'must be one of {_INTEGRATORS}, got {self.integrator!r}')
+        if not np.isfinite(self.timestep) or self.timestep <= 0:
+            raise InputError('timestep', f'must be positive, got {self.timestep!r}')
+        for name in ('damping_scale', 'friction_scale'):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0:
+                raise InputError(name, f'must be >= 0, got {value!r}')
+
+
+def _vec(values):
+    return ' '.join(f'{float(v):.10g}' for v in values)
+
+
+def _rotx_quat(alpha):
+    return (np.cos(alpha / 2), np.sin(alpha / 2), 0.0, 0.0)
+
+
+def dh_body_offset(a, d, alpha):
+    """Position (3,) [m] and quaternion (4,) of a modified-DH frame in its parent's frame."""
+    pos = np.array([a, -d * np.sin(alpha), d * np.cos(alpha)])
+    return pos, np.array(_rotx_quat(alpha))
+
+
+def _link_xml(i, opts, child_pos, indent):
+    """Opening tag, joint, inertial and look geom of link i (1-based)."""
+    a, d, alpha = fr3.DH[i - 1]
+    pos, quat = dh_body_offset(a, d, alpha)
+    j = i - 1
+    inertia = fr3.LINK_INERTIA[j]
+    pad = ' ' * indent
+    lines = [
+        f'{pad}<body name="fr3_link{i}" pos="{_vec(pos)}" quat="{_vec(quat)}" gravcomp="1">',
+        f'{pad}  <joint name="{fr3.JOINT_NAMES[j]}" axis="0 0 1" limited="true" '
+        f'range="{fr3.Q_MIN[j]:.6g} {fr3.Q_MAX[j]:.6g}" armature="{fr3.ARMATURE[j]:.6g}" '
+        f'damping="{fr3.DAMPING[j] * opts.damping_scale:.6g}" '
+        f'frictionloss="{fr3.FRICTION[j] * opts.friction_scale:.6g}"/>',
+        f'{pad}  <inertial pos="{_vec(fr3.LINK_COM[j])}" mass="{fr3.LINK_MASS[j]:.6g}" '
+        f'fullinertia="{_vec(inertia)}"/>',
+    ]
+    if np.linalg.norm(child_pos) > 1e-6:
+        lines.append(f'{pad}  <geom type="capsule" size="0.05" fromto="0 0 0 {_vec(child_pos)}" '
+                     f'rgba="0.9 0.9 0.9 1"/>')
+    else:
+        lines.append(f'{pad}  <geom type="sphere" size="0.06" rgba="0.9 0.9 0.9 1"/>')
+    return lines
+
+
+def _strip_xml(strip, indent, declared):
+    """Hinge chain along the flange x axis, hinges about the flange z axis (joint 7's axis)."""
+    seg = strip.length / strip.segments
+    mass = strip.density * strip.width * strip.thickness * seg
+    b, t = strip.width, strip.thickness
+    # Box inertia about the segment centre: x along the strip, y across the thickness, z the width.
+    diag = (mass * (b ** 2 + t ** 2) / 12, mass * (seg ** 2 + b ** 2) / 12, mass * (seg ** 2 + t ** 2) / 12)
+    stiff, damp = strip.hinge_stiffness(), strip.hinge_damping()
+    lines, pad = [], ' ' * indent
+    grav = ' gravcomp="1"' if declared else ''
+    for i in range(strip.segments):
+        pos = '0 0 0' if i == 0 else f'{seg:.10g} 0 0'
+        lines += [
+            f'{pad}<body name="strip_seg{i}" pos="{pos}"{grav}>',
+            f'{pad}  <joint name="strip_hinge{i}" axis="0 0 1" stiffness="{stiff[i]:.10g}" '
+            f'damping="{damp[i]:.10g}" springref="0"/>',
+            f'{pad}  <inertial pos="{seg / 2:.10g} 0 0" mass="{mass:.10g}" diaginertia="{_vec(diag)}"/>',
+            f'{pad}  <geom type="box" size="{seg / 2:.10g} {t / 2:.10g} {b / 2:.10g}" '
+            f'pos="{seg / 2:.10g} 0 0" rgba="0.8 0.6 0.3 1"/>',
+        ]
+        pad += '  '
+    for _ in range(strip.segments):
+        pad = pad[:-2]
+        lines.append(f'{pad}</body>')
+    return lines
+
+
+def _payload_xml(opts, indent):
+    pad = ' ' * indent
+    if opts.payload == 'strip':
+        return _strip_xml(opts.strip, indent, opts.declare_load)
+    if opts.payload == 'rigid':
+        load = opts.load
+        grav = ' gravcomp="1"' if opts.declare_load else ''
+        return [f'{pad}<body name="load"{grav}>',
+                f'{pad}  <inertial pos="{_vec(load.com)}" mass="{load.mass:.10g}" '
+                f'fullinertia="{_vec(load.inertia)}"/>',
+                f'{pad}  <geom type="sphere" size="0.03" pos="{_vec(load.com)}" rgba="0.3 0.3 0.8 1"/>',
+                f'{pad}</body>']
+    return []
+
+
+def fr3_mjcf(opts):
+    """MJCF text of the FR3 with the payload of ``opts``.
+
+    Parameters
+    ----------
+    opts : ModelOptions
+
+    Returns
+    -------
+    str
+        A complete ``<mujoco>`` document: bodies ``fr3_link1..7``, ``flange`` (site ``flange``),
+        joints ``fr3_joint1..7`` (then ``strip_hinge*`` for the strip), motors ``fr3_motor1..7``.
+    """
+    lines = ['<mujoco model="fr3">',
+             '  <compiler angle="radian" autolimits="true"/>',
+             f'  <option timestep="{opts.timestep:.10g}" integrator="{opts.integrator}">',
+             '    <flag contact="disable"/>',
+             '  </option>',
+             '  <default><geom contype="0" conaffinity="0"/></default>',
+             '  <worldbody>',
+             '    <body name="fr3_link0">',
+             '      <geom type="cylinder" size="0.1 0.08" pos="0 0 0.08" rgba="0.9 0.9 0.9 1"/>']
+    closers = []
+    indent = 6
+    for i in range(1, 8):
+        child = (dh_body_offset(*fr3.DH[i])[0] if i < 7 else np.array([0.0, 0.0, fr3.FLANGE_D]))
+        lines += _link_xml(i, opts, child, indent)
+        closers.append(' ' * indent + '</body>')
+        indent += 2
+    lines += [f'{" " * indent}<body name="flange" pos="0 0 {fr3.FLANGE_D}">',
+              f'{" " * indent}  <site name="flange" size="0.01"/>']
+    lines += _payload_xml(opts, indent + 2)
+    lines.append(f'{" " * indent}</body>')
+    lines += closers[::-1]
+    lines += ['    </body>', '  </worldbody>', '  <actuator>']
+    for j, name in enumerate(fr3.JOINT_NAMES):
+        limit = (f' ctrlrange="{-fr3.TAU_MAX[j]:.6g} {fr3.TAU_MAX[j]:.6g}"' if opts.saturate
+                 else ' ctrllimited="false"')
+        lines.append(f'    <motor name="fr3_motor{j + 1}" joint="{name}"{limit}/>')
+    lines += ['  </actuator>', '</mujoco>']
+    return '\n'.join(lines)

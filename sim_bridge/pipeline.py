@@ -1,0 +1,89 @@
+"""libfranka's torque command pipeline at 1 kHz: low-pass, optional rate limiter, discontinuity check.
+
+Saturation at the torque limits is left to the MuJoCo actuator ``ctrlrange`` (it costs nothing there),
+so this module only shapes the command and decides whether it is a discontinuity.
+"""
+import numpy as np
+
+from ifir_ros.core.errors import InputError
+
+from . import fr3_data as fr3
+
+
+def lowpass_gain(dt, cutoff_hz):
+    """libfranka's first-order filter gain a = dt / (dt + 1 / (2 pi fc)) (dimensionless)."""
+    return dt / (dt + 1.0 / (2.0 * np.pi * cutoff_hz))
+
+
+class TorquePipeline:
+    """Shapes the held command into the torque sent to the joints, one tick at a time.
+
+    Parameters
+    ----------
+    dt : float
+        Tick [s] (1e-3).
+    lowpass : bool
+        Apply the first-order filter tau = a tau_cmd + (1 - a) tau_prev.
+    cutoff_hz : float
+        Filter cutoff [Hz], libfranka's default 100.
+    rate_limit : bool
+        Clamp the change per tick to ``rate_max * dt``.
+    rate_max : float
+        Torque rate limit [Nm/s], shared by the limiter and the discontinuity check.
+    out : (7,) ndarray, optional
+        Buffer that holds the sent torque (the simulator passes MuJoCo's ``ctrl`` so that the filter
+        memory and the actuator input are one array and no copy is needed per tick).
+    """
+
+    def __init__(self, dt, lowpass=True, cutoff_hz=100.0, rate_limit=False,
+                 rate_max=fr3.TAU_RATE_MAX, out=None):
+        if not np.isfinite(cutoff_hz) or cutoff_hz <= 0:
+            raise InputError('cutoff_hz', f'must be positive, got {cutoff_hz!r}')
+        if not np.isfinite(rate_max) or rate_max <= 0:
+            raise InputError('rate_max', f'must be positive, got {rate_max!r}')
+        self.lowpass = bool(lowpass)
+        self.rate_limit = bool(rate_limit)
+        self.gain = lowpass_gain(dt, cutoff_hz)
+        self.max_delta = rate_max * dt
+        # A hair of tolerance so that a command exactly at the limit (what the limiter outputs) passes.
+        self._jump_threshold = self.max_delta * (1.0 + 1e-9)
+        self.last = np.zeros(7) if out is None else out
+        self._tmp = np.zeros(7)
+
+    def reset(self):
+        """Forget the last sent torque (after a recovery the robot starts from zero)."""
+        self.last[:] = 0.0
+
+    def process(self, cmd):
+        """Turn the held command into the sent torque, left in :attr:`last` [Nm] (before saturation).
+
+        Parameters
+        ----------
+        cmd : (7,) ndarray
+            Held command [Nm].
+
+        Returns
+        -------
+        bool
+            True when the sent torque jumps by more than the rate limit (a discontinuity).
+        """
+        tmp = self._tmp
+        last = self.last
+        np.subtract(cmd, last, out=tmp)
+        if self.lowpass:
+            tmp *= self.gain
+        if self.rate_limit:
+            np.clip(tmp, -self.max_delta, self.max_delta, out=tmp)
+        # tolist + builtin max/min is several times cheaper than ndarray reductions on 7 elements.
+        deltas = tmp.tolist()
+        jump = max(deltas) > self._jump_threshold or min(deltas) < -self._jump_threshold
+        last += tmp
+        return jump
+
+    def get_state(self):
+        """(7,) copy of the filter memory."""
+        return self.last.copy()
+
+    def set_state(self, last):
+        """Restore the filter memory from :meth:`get_state`."""
+        self.last[:] = last

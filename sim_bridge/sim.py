@@ -1,0 +1,493 @@
+"""``Fr3Sim``: the MuJoCo FR3 behind libfranka's 1 kHz torque interface.
+
+One :meth:`Fr3Sim.step` is one libfranka tick (1 ms): the held command passes the pipeline
+(low-pass, optional rate limiter, discontinuity check), MuJoCo saturates it at the torque limits and
+integrates 1 ms, then the velocity and position limits are checked and the state is measured.
+Gravity of the arm (and of a declared load) is compensated by the plant, as libfranka does.
+After an abort the arm is braked (the arm joints are frozen) until :meth:`Fr3Sim.recover`.
+"""
+import copy
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ifir_ros.core.errors import InputError
+
+from . import fr3_data as fr3
+from .mjcf import ModelOptions, RigidLoad, fr3_mjcf
+from .pipeline import TorquePipeline
+from .strip import StripParams
+
+DT = 1e-3
+VELOCITY_ABORT = 'joint_velocity_violation'
+POSITION_ABORT = 'joint_position_violation'
+DISCONTINUITY_ABORT = 'controller_torque_discontinuity'
+COMM_ABORT = 'communication_constraints_violation'
+# Armature that makes a frozen joint immobile within the step itself, so the strip sees a clamp and
+# not a root that recoils and is then reset.
+_FROZEN_ARMATURE = 1e7
+_STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+_INV_DQ_MAX = 1.0 / fr3.DQ_MAX
+_Q_MID = 0.5 * (fr3.Q_MAX + fr3.Q_MIN)
+_INV_Q_HALF = 2.0 / (fr3.Q_MAX - fr3.Q_MIN)
+
+
+class SimulationError(RuntimeError):
+    """The integration diverged (the state is no longer finite)."""
+
+
+@dataclass(slots=True)
+class SimState:
+    """Measurement after one tick (all (7,) arrays are fresh copies).
+
+    Attributes
+    ----------
+    t : float
+        Simulated time at the end of the tick [s].
+    q, dq : (7,) ndarray
+        Measured joint position [rad] and velocity [rad/s] (noisy when noise is configured).
+    tau : (7,) ndarray
+        Torque applied during the tick, without gravity, after filter/limiter/saturation [Nm].
+    tau_cmd : (7,) ndarray
+        Command held during the tick (the controller's raw value) [Nm].
+    tau_J : (7,) ndarray
+        Joint torque felt by the links: ``tau`` plus the robot's gravity compensation [Nm].
+    q_true, dq_true : (7,) ndarray
+        Noise-free state [rad], [rad/s].
+    error : str or None
+        The abort's name, or None.
+    """
+
+    t: float
+    q: np.ndarray
+    dq: np.ndarray
+    tau: np.ndarray
+    tau_cmd: np.ndarray
+    tau_J: np.ndarray
+    q_true: np.ndarray
+    dq_true: np.ndarray
+    error: object
+
+
+def _named_poses():
+    """Joint-space poses (7,) [rad], all well inside the limits and away from singularities."""
+    return {
+        'home': fr3.HOME.copy(),
+        # Joint 7's axis vertical (flange pointing down) and the strip pointing along +x, away from the base.
+        'joint_space': np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, 0.0]),
+        # Flange pointing down (q6 = q2 - q4 with q1 = q3 = q5 = 0).
+        'cartesian_train': np.array([0.0, -0.1, 0.0, -2.0, 0.0, 1.9, np.pi / 4]),
+        'cartesian_offset': np.array([0.35, 0.15, 0.0, -1.75, 0.0, 1.9, np.pi / 4 + 0.35]),
+    }
+
+
+def _check_positive(field, value):
+    if not np.isfinite(value) or value < 0:
+        raise InputError(field, f'must be a finite number >= 0, got {value!r}')
+    return float(value)
+
+
+class Fr3Sim:
+    """Simulated FR3 with the libfranka torque interface and a payload.
+
+    Parameters
+    ----------
+    payload : {'strip', 'rigid', 'none'}
+        What hangs on the flange.
+    strip_length : float
+        Strip length L [m] (1.00 nominal, 0.57 perturbed).
+    seed : int
+        Seed of the measurement-noise generator.
+    strip_width, strip_thickness : float
+        b, t [m] (30 x 3 mm).
+    strip_youngs_modulus, strip_density, strip_damping_ratio : float
+        E [Pa], rho [kg/m^3], zeta of the first mode.
+    strip_segments : int
+        Hinge-chain segments N.
+    load_mass, load_com, load_inertia :
+        Rigid payload: [kg], (3,) [m] and (Ixx, Iyy, Izz, Ixy, Ixz, Iyz) [kg m^2], flange frame.
+    declare_load : bool
+        Compensate the payload's weight (libfranka's declared load; rigid load or strip). Default False:
+        the robot compensates its own links only.
+    integrator : str
+        MuJoCo integrator; ``'discrete'`` (default) is stable at 1 ms for the strip chains used.
+    lowpass, cutoff_hz : bool, float
+        libfranka's first-order command filter, default on at 100 Hz.
+    rate_limit : bool
+        libfranka's optional rate limiter (1 Nm per tick). Default off.
+    saturate : bool
+        Clamp the applied torque at the FR3 limits. Default on.
+    abort_velocity, abort_position, abort_discontinuity : bool
+        Each abort check, default on.
+    check_comm, comm_timeout_ticks : bool, int
+        Abort after ``comm_timeout_ticks`` consecutive ticks without a new command (only meaningful
+        against a clock). Default off, 20.
+    q_noise_std, q_resolution : float
+        Gaussian noise [rad] and quantisation step [rad] of the measured position (0 = none).
+    dq_noise_std : float
+        Gaussian noise on the measured velocity [rad/s], used when ``dq_from_position`` is False.
+    dq_from_position : bool
+        Measure dq as the backward difference of the measured (noisy, quantised) q.
+    damping_scale, friction_scale : float
+        Scale the joints' viscous damping and Coulomb friction (1 = identified values).
+    locked_joints : sequence of int
+        0-based arm joints held still (e.g. all but joint 7 for a single-joint experiment).
+    pose : str
+        Initial named pose.
+    """
+
+    def __init__(self, payload='strip', strip_length=1.0, seed=0, *, strip_width=0.030,
+                 strip_thickness=0.003, strip_youngs_modulus=11.9e9, strip_density=720.0,
+                 strip_damping_ratio=0.01, strip_segments=10, load_mass=1.0, load_com=(0.0, 0.0, 0.05),
+                 load_inertia=(2e-3, 2e-3, 1e-3, 0.0, 0.0, 0.0), declare_load=False,
+                 integrator='discrete', lowpass=True, cutoff_hz=100.0, rate_limit=False, saturate=True,
+                 abort_velocity=True, abort_position=True, abort_discontinuity=True, check_comm=False,
+                 comm_timeout_ticks=20, q_noise_std=0.0, q_resolution=0.0, dq_noise_std=0.0,
+                 dq_from_position=False, damping_scale=1.0, friction_scale=1.0, locked_joints=(),
+                 pose='home'):
+        strip = StripParams(strip_length, strip_width, strip_thickness, strip_youngs_modulus,
+                            strip_density, strip_damping_ratio, strip_segments)
+        load = RigidLoad(load_mass, tuple(np.ravel(load_com)), tuple(np.ravel(load_inertia)))
+        self.options = ModelOptions(payload, strip, load, bool(declare_load), DT, integrator,
+                                    damping_scale, friction_scale, bool(saturate))
+        self.model = mujoco.MjModel.from_xml_string(fr3_mjcf(self.options))
+        # A diverged state must surface as an error, not as MuJoCo's silent reset to qpos0.
+        self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
+        self.data = mujoco.MjData(self.model)
+        if int(comm_timeout_ticks) != comm_timeout_ticks or comm_timeout_ticks < 1:
+            raise InputError('comm_timeout_ticks', f'must be a positive integer, got {comm_timeout_ticks!r}')
+        self._abort_velocity, self._abort_position = bool(abort_velocity), bool(abort_position)
+        self._abort_discontinuity = bool(abort_discontinuity)
+        self._check_comm, self._comm_timeout = bool(check_comm), int(comm_timeout_ticks)
+        self._q_noise = _check_positive('q_noise_std', q_noise_std)
+        self._q_res = _check_positive('q_resolution', q_resolution)
+        self._dq_noise = _check_positive('dq_noise_std', dq_noise_std)
+        self._dq_from_q = bool(dq_from_position)
+        self._noise_free = not (self._q_noise or self._q_res or self._dq_noise or self._dq_from_q)
+        self.seed = seed
+        self._rng = np.random.default_rng(seed)
+        self.named_poses = _named_poses()
+        self._armature0 = self.model.dof_armature.copy()
+        self._site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, 'flange')
+        self._jac = np.zeros((6, self.model.nv))
+        # Views onto the MuJoCo buffers, taken once: they stay valid for the life of ``data``.
+        d = self.data
+        self._qpos7, self._qvel7, self._ctrl = d.qpos[:7], d.qvel[:7], d.ctrl
+        self._qvel_all = d.qvel
+        self._force7, self._gravcomp7 = d.actuator_force[:7], d.qfrc_gravcomp[:7]
+        self._pipe = TorquePipeline(DT, lowpass, cutoff_hz, rate_limit, out=self._ctrl)
+        self._cmd = np.zeros(7)
+        # Scratch for the limit check: normalised velocities, then normalised positions.
+        self._limits = np.zeros(14)
+        self._limits_v, self._limits_q = self._limits[:7], self._limits[7:]
+        self._locked = self._check_joint_indices(locked_joints)
+        self.reset(pose)
+
+    # ---------------------------------------------------------------- state handling
+    def reset(self, name='home'):
+        """Put the arm at rest at a named pose; time 0, pipeline cleared, no error.
+
+        Parameters
+        ----------
+        name : str
+            A key of :attr:`named_poses`.
+        """
+        if name not in self.named_poses:
+            raise InputError('pose', f'unknown pose {name!r}; known: {sorted(self.named_poses)}')
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:7] = self.named_poses[name]
+        self._pipe.reset()
+        self._cmd[:] = 0.0
+        self._fresh, self._missed, self.ticks = False, 0, 0
+        self.error = None
+        self._brake_q = None
+        self._after_jump()
+
+    def set_joint_state(self, q, dq=None):
+        """Set the arm's position and velocity (the strip, if any, is put at rest, straight).
+
+        Time, the command pipeline and an active abort are kept; locked joints are held at the new q.
+
+        Parameters
+        ----------
+        q : (7,) array_like
+            Joint positions [rad], inside the joint limits.
+        dq : (7,) array_like, optional
+            Joint velocities [rad/s], default zero.
+        """
+        q = self._vector('q', q)
+        if np.any(q < fr3.Q_MIN) or np.any(q > fr3.Q_MAX):
+            raise InputError('q', 'outside the FR3 joint limits')
+        dq = np.zeros(7) if dq is None else self._vector('dq', dq)
+        self.data.qpos[:] = 0.0
+        self.data.qvel[:] = 0.0
+        self._qpos7[:] = q
+        self._qvel7[:] = dq
+        self._after_jump()
+
+    def set_strip_state(self, angles, rates=None):
+        """Set the strip's hinge angles [rad] and rates [rad/s], shape (N,) each (e.g. a deflection)."""
+        n = self.model.nq - 7
+        if n == 0:
+            raise InputError('payload', 'the model has no strip')
+        angles = np.asarray(angles, dtype=float)
+        rates = np.zeros(n) if rates is None else np.asarray(rates, dtype=float)
+        for field, value in (('angles', angles), ('rates', rates)):
+            if value.shape != (n,) or not np.all(np.isfinite(value)):
+                raise InputError(field, f'must be {n} finite numbers')
+        self.data.qpos[7:] = angles
+        self.data.qvel[7:] = rates
+        self._after_jump()
+
+    def lock_joints(self, joints):
+        """Hold the given 0-based arm joints still at their current positions (``()`` releases all).
+
+        A held joint gets a huge armature, so within each step it does not recoil from the rest of the
+        chain (the strip sees a true clamp), and its position is re-pinned after the step.
+        """
+        self._locked = self._check_joint_indices(joints)
+        self._freeze_update()
+
+    def _after_jump(self):
+        """Bookkeeping after the state was set from outside."""
+        self._kin_dirty = True
+        self._freeze_update()
+        self._q_meas_prev = self._measure_q()
+        self._dq_meas = self._qvel7.copy()
+
+    def _freeze_update(self):
+        idx = set(self._locked)
+        if self._brake_q is not None:
+            idx = set(range(7))
+        self._frozen = np.array(sorted(idx), dtype=int)
+        self._any_frozen = bool(idx)
+        self._frozen_q = self._qpos7[self._frozen].copy()
+        if self._brake_q is not None:
+            self._frozen_q = self._brake_q.copy()
+        self._qvel7[self._frozen] = 0.0
+        arm = self._armature0.copy()
+        arm[self._frozen] = _FROZEN_ARMATURE
+        self.model.dof_armature[:] = arm
+
+    @staticmethod
+    def _check_joint_indices(joints):
+        joints = list(joints)
+        out = tuple(sorted({int(j) for j in joints}))
+        if any(j < 0 or j > 6 for j in out) or any(int(j) != j for j in joints):
+            raise InputError('locked_joints', f'must be 0-based arm joint indices 0..6, got {joints!r}')
+        return out
+
+    def snapshot(self):
+        """Everything needed to replay from here: MuJoCo state, pipeline, command, counters, noise RNG.
+
+        Returns
+        -------
+        dict
+            Opaque; pass it to :meth:`restore`.
+        """
+        size = mujoco.mj_stateSize(self.model, _STATE_SPEC)
+        state = np.empty(size)
+        mujoco.mj_getState(self.model, self.data, state, _STATE_SPEC)
+        return {'mj': state, 'pipe': self._pipe.get_state(), 'cmd': self._cmd.copy(),
+                'fresh': self._fresh, 'missed': self._missed, 'ticks': self.ticks, 'error': self.error,
+                'brake_q': None if self._brake_q is None else self._brake_q.copy(),
+                'locked': self._locked, 'frozen_q': self._frozen_q.copy(),
+                'rng': copy.deepcopy(self._rng.bit_generator.state),
+                'q_meas_prev': self._q_meas_prev.copy()}
+
+    def restore(self, snap):
+        """Return to a :meth:`snapshot` of this simulator."""
+        mujoco.mj_setState(self.model, self.data, snap['mj'], _STATE_SPEC)
+        self._pipe.set_state(snap['pipe'])
+        self._cmd[:] = snap['cmd']
+        self._fresh, self._missed, self.ticks = snap['fresh'], snap['missed'], snap['ticks']
+        self.error = snap['error']
+        self._brake_q = None if snap['brake_q'] is None else snap['brake_q'].copy()
+        self._locked = snap['locked']
+        self._freeze_update()
+        self._frozen_q = snap['frozen_q'].copy()
+        self._rng.bit_generator.state = copy.deepcopy(snap['rng'])
+        self._q_meas_prev = snap['q_meas_prev'].copy()
+        self._kin_dirty = True
+
+    def recover(self):
+        """libfranka's error recovery: clear the abort, release the brake, start from zero torque."""
+        if self.error is None:
+            return
+        self.error = None
+        self._brake_q = None
+        self._pipe.reset()
+        self._cmd[:] = 0.0
+        self._missed, self._fresh = 0, False
+        self._freeze_update()
+
+    # ---------------------------------------------------------------- the 1 kHz tick
+    def hold(self, tau):
+        """Register a new command: (7,) joint torque without gravity [Nm], held from the next tick on.
+
+        The next :meth:`step` (with ``tau=None``) consumes it as a fresh command, so it does not count
+        toward communication loss; later ``step(None)`` calls hold it and do count.
+        """
+        cmd = tau if type(tau) is np.ndarray and tau.shape == (7,) else self._vector_raw(tau)
+        # The sum is not finite as soon as one entry is inf or nan (cheaper than np.isfinite().all()).
+        if not math.isfinite(sum(cmd.tolist())):
+            raise InputError('tau', 'must be finite')
+        np.copyto(self._cmd, cmd)
+        self._fresh = True
+        self._missed = 0
+
+    def step(self, tau=None):
+        """Advance exactly 1 ms.
+
+        Parameters
+        ----------
+        tau : (7,) array_like or None
+            New joint torque command without gravity [Nm]; None = no new command this tick (the last one
+            is held, and the tick counts toward communication loss unless :meth:`hold` gave a new one).
+
+        Returns
+        -------
+        SimState
+            The measurement at the end of the tick.
+        """
+        if tau is not None:
+            self.hold(tau)
+        elif not self._fresh:
+            self._missed += 1
+        self._fresh = False
+        if self.error is None:
+            if self._check_comm and self._missed >= self._comm_timeout:
+                self._abort(COMM_ABORT)
+            elif self._pipe.process(self._cmd) and self._abort_discontinuity:
+                self._abort(DISCONTINUITY_ABORT)
+        mujoco.mj_step(self.model, self.data)
+        self.ticks += 1
+        self._kin_dirty = True
+        if self._any_frozen:
+            self._qpos7[self._frozen] = self._frozen_q
+            self._qvel7[self._frozen] = 0.0
+        violation = self._check_limits()
+        state = self._measure()
+        if violation is not None:
+            # The measurement shows the violating state; the brake acts from here on.
+            self._abort(violation)
+            state.error = violation
+        return state
+
+    def _check_limits(self):
+        """Name of the velocity/position abort this state calls for, or None.
+
+        Raises SimulationError on divergence (a non-finite state) whatever the abort flags.
+        """
+        # Both limits normalised to +-1 in one buffer, then one max/min over a Python list: ndarray
+        # reductions cost several times more on 7 elements.
+        np.multiply(self._qvel7, _INV_DQ_MAX, out=self._limits_v)
+        np.subtract(self._qpos7, _Q_MID, out=self._limits_q)
+        np.multiply(self._limits_q, _INV_Q_HALF, out=self._limits_q)
+        scaled = self._limits.tolist()
+        # With the arm frozen the payload can diverge alone, so then the whole state is checked.
+        total = sum(scaled) + (sum(self._qvel_all.tolist()) if self._any_frozen else 0.0)
+        if not math.isfinite(total):
+            raise SimulationError('the simulation diverged (non-finite joint state); the integrator '
+                                  'is unstable for this model at 1 ms, use integrator="discrete"')
+        if self.error is not None or not (max(scaled) > 1.0 or min(scaled) < -1.0):
+            return None
+        if self._abort_velocity and np.abs(self._limits_v).max() > 1.0:
+            return VELOCITY_ABORT
+        # Outside a position limit and still moving outward: after a recovery the arm may be driven back.
+        q_norm, v_norm = self._limits_q, self._limits_v
+        if self._abort_position and np.any((np.abs(q_norm) > 1.0) & (q_norm * v_norm > 0.0)):
+            return POSITION_ABORT
+        return None
+
+    def _abort(self, name):
+        """Refuse the command and brake: zero torque and all arm joints frozen until recover()."""
+        self.error = name
+        self._ctrl[:] = 0.0
+        self._brake_q = self._qpos7.copy()
+        self._freeze_update()
+
+    def _measure_q(self):
+        if self._noise_free:
+            return self._qpos7.copy()
+        q = self._qpos7.copy()
+        if self._q_noise:
+            q += self._rng.standard_normal(7) * self._q_noise
+        if self._q_res:
+            q = np.round(q / self._q_res) * self._q_res
+        return q
+
+    def _measure(self):
+        q_true = self._qpos7.copy()
+        dq_true = self._qvel7.copy()
+        if self._noise_free:
+            q, dq = q_true, dq_true
+        else:
+            q = self._measure_q()
+            if self._dq_from_q:
+                dq = (q - self._q_meas_prev) / DT
+            elif self._dq_noise:
+                dq = dq_true + self._rng.standard_normal(7) * self._dq_noise
+            else:
+                dq = dq_true
+            self._q_meas_prev = q
+        self._dq_meas = dq
+        tau = self._force7.copy()
+        return SimState(self.data.time, q, dq, tau, self._cmd.copy(), tau + self._gravcomp7,
+                        q_true, dq_true, self.error)
+
+    # ---------------------------------------------------------------- kinematics
+    @property
+    def time(self):
+        """Simulated time [s]."""
+        return self.data.time
+
+    def _kinematics(self):
+        if self._kin_dirty:
+            mujoco.mj_kinematics(self.model, self.data)
+            mujoco.mj_comPos(self.model, self.data)
+            self._kin_dirty = False
+
+    def flange_position(self):
+        """(3,) flange position [m] in the base frame."""
+        self._kinematics()
+        return self.data.site_xpos[self._site].copy()
+
+    def flange_pose(self):
+        """(4, 4) homogeneous flange pose in the base frame [m]."""
+        self._kinematics()
+        pose = np.eye(4)
+        pose[:3, :3] = self.data.site_xmat[self._site].reshape(3, 3)
+        pose[:3, 3] = self.data.site_xpos[self._site]
+        return pose
+
+    def jacobian(self):
+        """(6, 7) flange Jacobian in the base frame, linear rows [m/rad] then angular [-]."""
+        self._kinematics()
+        mujoco.mj_jacSite(self.model, self.data, self._jac[:3], self._jac[3:], self._site)
+        return self._jac[:, :7].copy()
+
+    def jacobian_linear(self):
+        """(3, 7) linear flange Jacobian in the base frame [m/rad]."""
+        return self.jacobian()[:3]
+
+    def ee_velocity(self):
+        """(3,) flange linear velocity [m/s]: J(q) times the measured dq of the last tick."""
+        return self.jacobian_linear() @ self._dq_meas
+
+    # ---------------------------------------------------------------- helpers
+    @staticmethod
+    def _vector_raw(value):
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != (7,):
+            raise InputError('tau', f'must have shape (7,), got {arr.shape}')
+        return arr
+
+    @staticmethod
+    def _vector(field, value):
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != (7,) or not np.all(np.isfinite(arr)):
+            raise InputError(field, 'must be 7 finite numbers')
+        return arr

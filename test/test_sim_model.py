@@ -1,0 +1,155 @@
+"""Model generation, kinematics and input checks of sim_bridge (no long runs)."""
+import mujoco
+import numpy as np
+import pytest
+
+from ifir_ros.core.errors import InputError
+from sim_bridge import Fr3Sim, ModelOptions, StripParams, fr3_mjcf, strip_modes
+from sim_bridge import fr3_data as fr3
+
+
+def dh_flange(q):
+    """Independent modified-DH forward kinematics: (4, 4) flange pose."""
+    def link(a, d, alpha, theta):
+        ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
+        return np.array([[ct, -st, 0, a],
+                         [st * ca, ct * ca, -sa, -d * sa],
+                         [st * sa, ct * sa, ca, d * ca],
+                         [0, 0, 0, 1]])
+    pose = np.eye(4)
+    for (a, d, alpha), qi in zip(fr3.DH, q):
+        pose = pose @ link(a, d, alpha, qi)
+    return pose @ link(0.0, fr3.FLANGE_D, 0.0, 0.0)
+
+
+@pytest.fixture(scope='module')
+def sim_none():
+    return Fr3Sim(payload='none')
+
+
+def test_flange_check_value(sim_none):
+    sim_none.set_joint_state(fr3.CHECK_Q)
+    np.testing.assert_allclose(sim_none.flange_position(), [0.3069, 0.0, 0.5903], atol=1e-4)
+
+
+def test_flange_pose_matches_dh(sim_none):
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q = rng.uniform(fr3.Q_MIN + 0.1, fr3.Q_MAX - 0.1)
+        sim_none.set_joint_state(q)
+        np.testing.assert_allclose(sim_none.flange_pose(), dh_flange(q), atol=1e-12)
+
+
+def test_jacobian_matches_finite_differences(sim_none):
+    rng = np.random.default_rng(7)
+    h = 1e-6
+    for _ in range(4):
+        q = rng.uniform(fr3.Q_MIN + 0.1, fr3.Q_MAX - 0.1)
+        sim_none.set_joint_state(q)
+        jac = sim_none.jacobian()
+        assert jac.shape == (6, 7)
+        np.testing.assert_array_equal(sim_none.jacobian_linear(), jac[:3])
+        fd = np.zeros((6, 7))
+        for i in range(7):
+            dq = np.zeros(7)
+            dq[i] = h
+            plus, minus = dh_flange(q + dq), dh_flange(q - dq)
+            fd[:3, i] = (plus[:3, 3] - minus[:3, 3]) / (2 * h)
+            # Angular velocity: the skew part of dR/dq R^T.
+            w = (plus[:3, :3] - minus[:3, :3]) / (2 * h) @ dh_flange(q)[:3, :3].T
+            fd[3:, i] = [w[2, 1], w[0, 2], w[1, 0]]
+        np.testing.assert_allclose(jac, fd, atol=1e-7)
+
+
+def test_ee_velocity_is_jacobian_times_dq(sim_none):
+    dq = np.array([0.1, -0.2, 0.3, 0.1, -0.1, 0.2, 0.5])
+    sim_none.reset('cartesian_train')
+    sim_none.set_joint_state(sim_none.named_poses['cartesian_train'], dq)
+    p0 = sim_none.flange_position()
+    sim_none.step(np.zeros(7))
+    # A 1 ms step: the flange displacement over dt is the linear velocity to first order.
+    v = sim_none.ee_velocity()
+    np.testing.assert_allclose(v, (sim_none.flange_position() - p0) / 1e-3, rtol=0.02, atol=1e-3)
+
+
+def test_named_poses(sim_none):
+    assert set(sim_none.named_poses) >= {'home', 'joint_space', 'cartesian_train', 'cartesian_offset'}
+    positions = {}
+    for name, q in sim_none.named_poses.items():
+        assert np.all(q > fr3.Q_MIN + 0.3) and np.all(q < fr3.Q_MAX - 0.1), name
+        sim_none.reset(name)
+        np.testing.assert_array_equal(sim_none.step(np.zeros(7)).q, q)
+        sigma = np.linalg.svd(sim_none.jacobian(), compute_uv=False)
+        assert sigma.min() > 0.1, name          # away from singularities
+        positions[name] = sim_none.flange_position()
+    sim_none.reset('joint_space')
+    # Joint 7's axis (flange z) vertical, so the strip swings in the horizontal plane.
+    np.testing.assert_allclose(np.abs(sim_none.flange_pose()[2, 2]), 1.0, atol=1e-12)
+    assert np.linalg.norm(positions['cartesian_train'] - positions['cartesian_offset']) >= 0.15
+
+
+def test_strip_modes_closed_form():
+    f = strip_modes(1.0, 0.03, 0.003, 11.9e9, 720.0)
+    ei, rho_a = 11.9e9 * 0.03 * 0.003 ** 3 / 12, 720 * 0.03 * 0.003
+    np.testing.assert_allclose(f[0], 1.875104 ** 2 / (2 * np.pi) * np.sqrt(ei / rho_a), rtol=1e-12)
+    np.testing.assert_allclose(f[:2], [1.97, 12.35], rtol=5e-3)
+    np.testing.assert_allclose(strip_modes(0.57)[:2], [6.06, 38.0], rtol=5e-3)
+    # f ~ 1/L^2
+    np.testing.assert_allclose(strip_modes(0.5) / strip_modes(1.0), 4.0, rtol=1e-12)
+
+
+def test_generated_strip_model_parameters():
+    strip = StripParams(length=0.8, segments=16, damping_ratio=0.02)
+    model = mujoco.MjModel.from_xml_string(fr3_mjcf(ModelOptions(payload='strip', strip=strip)))
+    hinges = [model.joint(f'strip_hinge{i}') for i in range(16)]
+    stiffness = np.array([model.jnt_stiffness[h.id] for h in hinges])
+    ei_over_l = 11.9e9 * 0.03 * 0.003 ** 3 / 12 / 0.05
+    np.testing.assert_allclose(stiffness, [2 * ei_over_l] + [ei_over_l] * 15, rtol=1e-9)
+    damping = np.array([model.dof_damping[h.dofadr[0]] for h in hinges])
+    np.testing.assert_allclose(damping / stiffness, 2 * 0.02 / (2 * np.pi * strip_modes(0.8)[0]),
+                               rtol=1e-9)
+    strip_mass = sum(model.body(f'strip_seg{i}').mass[0] for i in range(16))
+    np.testing.assert_allclose(strip_mass, 720 * 0.03 * 0.003 * 0.8, rtol=1e-9)
+    # Hinges turn about joint 7's axis; gravity compensation on the links only.
+    for h in hinges:
+        np.testing.assert_array_equal(model.jnt_axis[h.id], [0, 0, 1])
+    assert all(model.body_gravcomp[model.body(f'fr3_link{i}').id] == 1 for i in range(1, 8))
+    assert all(model.body_gravcomp[model.body(f'strip_seg{i}').id] == 0 for i in range(16))
+    np.testing.assert_allclose(model.dof_armature[:7], fr3.ARMATURE)
+    np.testing.assert_allclose(model.dof_frictionloss[:7], fr3.FRICTION)
+    np.testing.assert_allclose(model.actuator_ctrlrange[:, 1], fr3.TAU_MAX)
+
+
+@pytest.mark.parametrize('kwargs, field', [
+    ({'payload': 'box'}, 'payload'),
+    ({'strip_length': -1.0}, 'strip_length'),
+    ({'strip_segments': 1}, 'strip_segments'),
+    ({'integrator': 'leapfrog'}, 'integrator'),
+    ({'load_mass': 0.0}, 'load_mass'),
+    ({'q_noise_std': -1.0}, 'q_noise_std'),
+    ({'comm_timeout_ticks': 0}, 'comm_timeout_ticks'),
+    ({'locked_joints': (7,)}, 'locked_joints'),
+    ({'cutoff_hz': 0.0}, 'cutoff_hz'),
+], ids=lambda v: str(v))
+def test_bad_constructor_arguments(kwargs, field):
+    with pytest.raises(InputError) as err:
+        Fr3Sim(**kwargs)
+    assert err.value.field == field
+
+
+def test_bad_runtime_input(sim_none):
+    sim_none.reset('home')
+    for bad in (np.zeros(6), [np.nan] * 7, np.full(7, np.inf)):
+        with pytest.raises(InputError, match='tau'):
+            sim_none.step(bad)
+    with pytest.raises(InputError, match='pose'):
+        sim_none.reset('nowhere')
+    with pytest.raises(InputError, match='q'):
+        sim_none.set_joint_state(fr3.Q_MAX + 0.1)
+    with pytest.raises(InputError, match='payload'):
+        sim_none.set_strip_state(np.zeros(10))
+    # A rejected command leaves the held one untouched.
+    sim_none.step(np.ones(7))
+    with pytest.raises(InputError):
+        sim_none.step([np.nan] * 7)
+    np.testing.assert_array_equal(sim_none.step(None).tau_cmd, np.ones(7))

@@ -1,0 +1,275 @@
+"""Passivity certificate of an iFIR controller (paper Section IV-B, Theorem 1).
+
+The iFIR controller is passive when its integral part is (Gamma = Gamma' >= 0; the backward-Euler
+integrator Ts/(1 - z^-1) has real part Ts/2 on the unit circle) and its FIR part is positive real:
+
+    F(theta) = sum_k (H_k e^{-jk theta} + H_k' e^{jk theta}) >= 0   for all theta in [0, pi].
+
+:func:`certify` decides the second condition rigorously from a dense grid (module doc of the bound
+in :func:`interval_bound`), independently of whatever constraint set a solver saw.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ['Certificate', 'certify', 'fir_hermitian', 'min_eig_grid', 'local_minima',
+           'refine_minima', 'fir_lipschitz_bound', 'interval_bound', 'as_fir_array']
+
+_GAMMA_SYM_RTOL = 1e-12
+
+
+def as_fir_array(H):
+    """FIR coefficients as an (m, nc, nc) float array; (m,) is read as SISO."""
+    H = np.asarray(H, dtype=float)
+    if H.ndim == 1:
+        H = H[:, None, None]
+    if H.ndim != 3 or H.shape[1] != H.shape[2] or H.shape[0] < 1:
+        raise InputError('H', f'expected shape (m,) or (m, nc, nc), got {H.shape}')
+    if not np.all(np.isfinite(H)):
+        raise InputError('H', 'contains NaN or inf')
+    return H
+
+
+def _check_grid(n_grid):
+    if int(n_grid) != n_grid or n_grid < 2:
+        raise InputError('grid', f'must be an integer >= 2, got {n_grid}')
+    return int(n_grid)
+
+
+def _folded_rfft(X, length):
+    """rfft along axis 0 of length ``length``; rows beyond ``length`` are folded (aliased)
+    rather than truncated, because e^{-jk theta_q} is periodic in k with period ``length``."""
+    m = X.shape[0]
+    if m > length:
+        pad = (-m) % length
+        X = np.concatenate([X, np.zeros((pad,) + X.shape[1:])]).reshape((-1, length) + X.shape[1:])
+        X = X.sum(axis=0)
+    return np.fft.rfft(X, n=length, axis=0)
+
+
+def _hermitian_part(G):
+    if G.shape[1] == 1:
+        return 2.0 * G.real                      # SISO: F is real
+    return G + np.conj(np.swapaxes(G, 1, 2))
+
+
+def fir_hermitian(H, n_grid, derivative=False):
+    """F(theta) (and dF/dtheta) on theta = linspace(0, pi, n_grid + 1) by one real FFT.
+
+    With theta_q = pi q / n, sum_k H_k e^{-jk theta_q} is the length-2n DFT of H at bin q.
+
+    Parameters
+    ----------
+    H : (m,) or (m, nc, nc) array_like. FIR coefficients H_k.
+    n_grid : int. Number of intervals n (n + 1 points including 0 and pi).
+    derivative : bool. Also return dF/dtheta.
+
+    Returns
+    -------
+    theta : (n+1,) ndarray [rad].
+    F : (n+1, nc, nc) ndarray. Real for nc == 1, complex Hermitian otherwise.
+    dF : (n+1, nc, nc) ndarray, only when ``derivative``. dF/dtheta [1/rad].
+    """
+    H = as_fir_array(H)
+    n = _check_grid(n_grid)
+    theta = np.linspace(0.0, np.pi, n + 1)
+    F = _hermitian_part(_folded_rfft(H, 2 * n))
+    if not derivative:
+        return theta, F
+    k = np.arange(H.shape[0], dtype=float)[:, None, None]
+    dG = -1j * _folded_rfft(k * H, 2 * n)      # d/dtheta e^{-jk theta} = -jk e^{-jk theta}
+    return theta, F, _hermitian_part(dG)
+
+
+def _lam_min(F):
+    """Smallest eigenvalue of each Hermitian matrix in a (N, nc, nc) stack."""
+    if F.shape[1] == 1:
+        return np.real(F[:, 0, 0]).copy()
+    return np.linalg.eigvalsh(F)[:, 0]
+
+
+def min_eig_grid(H, n_grid):
+    """theta (n+1,) and lambda_min(F(theta)) (n+1,) on the grid (no inter-grid bound)."""
+    theta, F = fir_hermitian(H, n_grid)
+    return theta, _lam_min(F)
+
+
+def local_minima(theta, lam):
+    """Indices of the grid's local minima of ``lam``, most negative first.
+
+    F is even and 2 pi periodic, so theta = 0 and theta = pi are interior points of the circle:
+    an end point is a local minimum when its single neighbour is not lower.
+
+    Parameters
+    ----------
+    theta : (n+1,) ndarray [rad]. Only its length is used.
+    lam : (n+1,) ndarray. Values on the grid.
+
+    Returns
+    -------
+    (r,) int ndarray.
+    """
+    lam = np.asarray(lam, float)
+    if len(lam) != len(theta) or len(lam) < 2:
+        raise InputError('lam', 'must have the length of theta (>= 2)')
+    left = np.concatenate([[np.inf], lam[:-1]])
+    right = np.concatenate([lam[1:], [np.inf]])
+    left[0], right[-1] = lam[1], lam[-2]            # mirror symmetry at 0 and pi
+    idx = np.flatnonzero((lam <= left) & (lam < right) | (lam < left) & (lam <= right))
+    return idx[np.argsort(lam[idx], kind='stable')]
+
+
+def refine_minima(theta, lam, idx):
+    """Parabolic refinement of grid minima: the vertex of the parabola through three neighbours.
+
+    Returns (r,) angles in [0, pi]; ends stay at 0 or pi (F is even there, so they are exact
+    stationary points).
+    """
+    theta = np.asarray(theta, float)
+    idx = np.asarray(idx, int)
+    out = theta[idx].copy()
+    inner = (idx > 0) & (idx < len(theta) - 1)
+    i = idx[inner]
+    a, b, c = lam[i - 1], lam[i], lam[i + 1]
+    den = a - 2 * b + c
+    h = theta[1] - theta[0]
+    step = np.where(den > 0, 0.5 * (a - c) / np.where(den > 0, den, 1.0), 0.0)
+    out[inner] = theta[i] + h * np.clip(step, -0.5, 0.5)
+    return out
+
+
+def _coef_norms(H):
+    """||H_k||_2 for each k, (m,)."""
+    if H.shape[1] == 1:
+        return np.abs(H[:, 0, 0])
+    return np.linalg.norm(H, ord=2, axis=(1, 2))
+
+
+def interval_bound(H, theta, F, dF, lam0):
+    """Rigorous lower bound of min over [0, pi] of lambda_min F(theta), from grid data.
+
+    Math. Let Delta be the grid step and L2 = 2 sum_k k^2 ||H_k||_2, a bound on ||F''(theta)||_2
+    for every theta. For theta = theta_q + d with 0 <= d <= Delta/2, Taylor's theorem with
+    integral remainder gives F(theta) = F_q + d F'_q + R with ||R||_2 <= L2 d^2 / 2
+    <= L2 Delta^2 / 8. Weyl's inequality: lambda_min F(theta) >= lambda_min(F_q + d F'_q) - ||R||_2.
+    The function d -> lambda_min(F_q + d F'_q) = min_{|v|=1} v^H (F_q + d F'_q) v is a minimum of
+    affine functions, hence concave, so on [0, Delta/2] its minimum is at an end point:
+    min(lambda_min F_q, lambda_min(F_q + Delta/2 F'_q)). The half interval to the left of
+    theta_{q+1} is handled the same way with -Delta/2. (SISO: the tangent line's minimum is at an
+    end.) Every theta in [0, pi] lies in such a half interval, so the minimum of these
+    end-point values minus L2 Delta^2/8 is a lower bound. To save eigenvalue work, the end
+    values lambda_min(F_q +- Delta/2 F'_q) are first bounded below by Weyl's inequality,
+    lambda_min F_q - Delta/2 ||F'_q||_F, and computed exactly only where that cheap bound
+    is not already above the current exact minimum. A floating-point allowance (FFT and
+    eigenvalue round-off, far below any useful margin) is subtracted at the end.
+
+    Parameters
+    ----------
+    H : (m, nc, nc) ndarray.
+    theta : (n+1,) ndarray [rad]. Uniform grid on [0, pi].
+    F, dF : (n+1, nc, nc) ndarray. From :func:`fir_hermitian` with ``derivative=True``.
+    lam0 : (n+1,) ndarray. lambda_min F on the grid.
+
+    Returns
+    -------
+    float
+    """
+    delta = theta[1] - theta[0]
+    k = np.arange(H.shape[0], dtype=float)
+    norms = _coef_norms(H)
+    L2 = 2.0 * np.sum(k ** 2 * norms)
+    half = 0.5 * delta
+    # End values at theta_q + half (q < n) and theta_q - half (q > 0), by stack index.
+    best = float(np.min(lam0))
+    for sl, d in ((slice(0, -1), +half), (slice(1, None), -half)):
+        # Each entry is a lower bound of lambda_min(F_q + d F'_q): cheap (Weyl) or exact.
+        ends = lam0[sl] - half * np.sqrt(np.sum(np.abs(dF[sl]) ** 2, axis=(1, 2)))
+        need = np.flatnonzero(ends < best)
+        if len(need):
+            q = np.arange(len(theta))[sl][need]
+            ends[need] = _lam_min(F[q] + d * dF[q])
+        best = min(best, float(np.min(ends)))
+    fp = _roundoff_allowance(H, delta, len(theta))
+    return best - L2 * delta ** 2 / 8.0 - fp
+
+
+def _roundoff_allowance(H, delta, n_points):
+    """Generous bound on the floating-point error of the grid values used by the bound."""
+    u = np.finfo(float).eps
+    k = np.arange(H.shape[0], dtype=float)
+    fro = np.sqrt(np.sum(H ** 2, axis=(1, 2)))
+    scale = 2.0 * np.sum((1.0 + k * delta) * fro)
+    return 64.0 * u * np.log2(max(2 * n_points, 2)) * H.shape[1] * scale
+
+
+def fir_lipschitz_bound(H, n_grid=2 ** 16):
+    """First-order bound (the paper's proof): min_grid lambda_min F - L1 Delta / 2,
+    L1 = 2 sum_k k ||H_k||_2. Rigorous but loose; kept for comparison."""
+    H = as_fir_array(H)
+    theta, lam = min_eig_grid(H, n_grid)
+    k = np.arange(H.shape[0], dtype=float)
+    L1 = 2.0 * np.sum(k * _coef_norms(H))
+    return float(np.min(lam) - L1 * (theta[1] - theta[0]) / 2.0)
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """Outcome of the passivity check of an iFIR controller.
+
+    Attributes
+    ----------
+    certified : bool. Gamma symmetric, Gamma >= 0 and bound >= 0.
+    min_eig_F : float. min over the grid of lambda_min F(theta).
+    bound : float. Rigorous lower bound of min over all theta in [0, pi] of lambda_min F(theta).
+    grid : int. Number of grid intervals on [0, pi].
+    gamma_min_eig : float. Smallest eigenvalue of (Gamma + Gamma')/2.
+    gamma_symmetric : bool. max|Gamma - Gamma'| <= 1e-12 max(1, max|Gamma|).
+    theta_min : float. Grid angle of min_eig_F [rad].
+    """
+
+    certified: bool
+    min_eig_F: float
+    bound: float
+    grid: int
+    gamma_min_eig: float
+    gamma_symmetric: bool
+    theta_min: float
+
+    def to_dict(self):
+        """The controller file's ``passivity`` block (CONTRACTS.md keys)."""
+        return {'certified': bool(self.certified), 'min_eig_F': float(self.min_eig_F),
+                'bound': float(self.bound), 'grid': int(self.grid)}
+
+
+def certify(H, Gamma, grid=2 ** 16):
+    """Passivity certificate of the iFIR controller (H, Gamma).
+
+    Parameters
+    ----------
+    H : (m,) or (m, nc, nc) array_like. FIR coefficients.
+    Gamma : (nc, nc) array_like or scalar. Integral gain.
+    grid : int. Number of grid intervals on [0, pi] (>= 2; 2**16 by default).
+
+    Returns
+    -------
+    Certificate
+    """
+    H = as_fir_array(H)
+    nc = H.shape[1]
+    G = np.atleast_2d(np.asarray(Gamma, dtype=float))
+    if G.shape != (nc, nc) or not np.all(np.isfinite(G)):
+        raise InputError('Gamma', f'expected finite ({nc}, {nc}), got shape {G.shape}')
+    n = _check_grid(grid)
+    asym = float(np.max(np.abs(G - G.T)))
+    symmetric = asym <= _GAMMA_SYM_RTOL * max(1.0, float(np.max(np.abs(G))))
+    g_min = float(np.linalg.eigvalsh(0.5 * (G + G.T))[0])
+    theta, F, dF = fir_hermitian(H, n, derivative=True)
+    lam0 = _lam_min(F)
+    i_min = int(np.argmin(lam0))
+    bound = interval_bound(H, theta, F, dF, lam0)
+    ok = bool(symmetric and g_min >= 0.0 and bound >= 0.0)
+    return Certificate(certified=ok, min_eig_F=float(lam0[i_min]), bound=float(bound), grid=n,
+                       gamma_min_eig=g_min, gamma_symmetric=bool(symmetric),
+                       theta_min=float(theta[i_min]))

@@ -1,0 +1,194 @@
+"""Probe data -> passive iFIR (and baselines) -> controller files: what ``ifir_train`` and the trainer node run.
+
+Stages (each timed): resample to the controller rate, virtual error e = M_r^-1(y) - y, optional
+prefilter, Gram matrix by correlations, constrained solve, certificate. The PID baseline is fitted on
+the same data at its own rate (1 kHz in the joint experiment).
+"""
+from dataclasses import dataclass, field
+import json
+import os
+import time
+
+import numpy as np
+
+from . import vrft
+from .errors import InputError, SynthesisError
+from .files import ControllerSpec, save_controller
+from .gram import ifir_gram
+from .pid_vrft import synthesize_pid
+from .reference import ReferenceModel
+from .synthesis import SynthesisOptions, synthesize_ifir
+from .verify import verify_controller
+
+
+@dataclass
+class TrainingResult:
+    """Controller specs by name (``ifir``, ``pid``, ``ifir_unconstrained``) and the training report."""
+
+    specs: dict = field(default_factory=dict)
+    report: dict = field(default_factory=dict)
+
+
+def train(data, config, progress=None):
+    """Train every controller the configuration asks for on one probe record.
+
+    Parameters
+    ----------
+    data : ProbeData
+        Validated probe data (u, y at data.ts, optional segments).
+    config : TrainerConfig
+    progress : callable(str), optional
+        Receives one line per stage.
+
+    Returns
+    -------
+    TrainingResult
+
+    Raises
+    ------
+    InputError
+        Data too short for the order, non-exciting data, bad reference model.
+    SynthesisError
+        The solver failed or no certified passive controller was found.
+    """
+    say = progress or (lambda line: None)
+    model = ReferenceModel.from_params(config.reference_model, nc=data.u.shape[1])
+    result = TrainingResult(report={'data': _data_summary(data), 'controllers': {}})
+
+    prepared, stage_times = _prepare(data, config, model, config['ts'], say)
+    _check_length(prepared, config['order'])
+    t0 = time.perf_counter()
+    gram = ifir_gram(prepared.e, prepared.u, config['order'], config['ts'], prepared.segments, prepared.valid)
+    stage_times['gram'] = time.perf_counter() - t0
+    cond = gram.condition_number()
+    say(f'gram: {gram.n} rows, {gram.n_params} parameters per output, condition number {cond:.3g} '
+        f'({stage_times["gram"] * 1e3:.1f} ms)')
+    if cond > config['vrft.max_condition'] and config['ridge'] == 0.0:
+        raise InputError('data', f'the input does not excite the controller class: Gram condition number '
+                                 f'{cond:.3g} > vrft.max_condition {config["vrft.max_condition"]:.3g} '
+                                 f'(use richer excitation, a lower order, or ridge > 0)')
+
+    variants = [('ifir', config['passivity.enforce'])]
+    if 'ifir_unconstrained' in config['baselines']:
+        variants.append(('ifir_unconstrained', False))
+    for name, passive in variants:
+        result.specs[name] = _train_ifir(name, gram, config, passive, stage_times, cond, say)
+        result.report['controllers'][name] = result.specs[name].training
+    if 'pid' in config['baselines']:
+        result.specs['pid'] = _train_pid(data, config, model, say)
+        result.report['controllers']['pid'] = result.specs['pid'].training
+    return result
+
+
+def write_outputs(result, out_dir):
+    """Write ``ifir.yaml``, ``pid.yaml``, ``ifir_unconstrained.yaml`` and ``training.json`` atomically."""
+    os.makedirs(out_dir, exist_ok=True)
+    paths = {}
+    for name, spec in result.specs.items():
+        paths[name] = os.path.join(out_dir, f'{name}.yaml')
+        save_controller(paths[name], spec)
+    report = os.path.join(out_dir, 'training.json')
+    tmp = report + '.tmp'
+    with open(tmp, 'w') as f:
+        json.dump(result.report, f, indent=2, default=_json_default)
+    os.replace(tmp, report)
+    paths['training'] = report
+    return paths
+
+
+def _prepare(data, config, model, ts, say):
+    t0 = time.perf_counter()
+    factor = vrft.factor_for(data.ts, ts)
+    u, y = vrft.resample(data.u, data.y, factor, method=config['vrft.resample'])
+    segments = vrft.resample_segments(data.segments, factor)
+    t1 = time.perf_counter()
+    e, valid = vrft.virtual_error(y, model, ts, method=config['vrft.inverse'], segments=segments,
+                                  fast_pole=config['vrft.fast_pole_tau'] or None)
+    if config['vrft.prefilter'] == 'campi':
+        L = vrft.default_prefilter(model, ts)
+        u = vrft.apply_prefilter(u, L, segments)
+        e = vrft.apply_prefilter(e, L, segments)
+    t2 = time.perf_counter()
+    say(f'data: {len(data.u)} samples at {1 / data.ts:g} Hz -> {len(u)} at {1 / ts:g} Hz '
+        f'({(t1 - t0) * 1e3:.1f} ms); virtual error ({(t2 - t1) * 1e3:.1f} ms)')
+    prepared = _Prepared(u=u, e=e, valid=valid, segments=segments)
+    return prepared, {'resample': t1 - t0, 'virtual_error': t2 - t1}
+
+
+@dataclass
+class _Prepared:
+    u: np.ndarray
+    e: np.ndarray
+    valid: np.ndarray
+    segments: object
+
+
+def _check_length(prepared, order):
+    usable = int(np.count_nonzero(prepared.valid))
+    needed = 4 * (order + 1)
+    if usable < needed:
+        raise InputError('data', f'{usable} usable samples at the controller rate are too few for order '
+                                 f'{order} (need at least {needed}); record longer or lower the order')
+
+
+def _train_ifir(name, gram, config, passive, stage_times, cond, say):
+    options = SynthesisOptions(
+        enforce_passivity=passive, eps=config['passivity.eps'], grid_M=config['passivity.grid_M'],
+        rho0=config['passivity.rho0'], rho=config['passivity.rho'], ridge=config['ridge'],
+        solver=config['solver'], max_rounds=config['passivity.max_rounds'],
+        certificate_grid=config['passivity.certificate_grid'])
+    say(f'{name}: solving ({"passive" if passive else "unconstrained"}, solver {options.solver})')
+    sol = synthesize_ifir(gram, options)
+    if passive and not sol.certificate.certified:
+        raise SynthesisError(f'{name}: no certified passive controller after {sol.rounds} rounds '
+                             f'(status {sol.status}, certificate bound {sol.certificate.bound:.3g}); '
+                             f'try a larger passivity.eps or passivity.grid_M')
+    times = dict(stage_times)
+    times.update(sol.timings)
+    seconds = sum(times.values())
+    cert = sol.certificate.to_dict()
+    say(f'{name}: cost {sol.objective:.6g}, certified {cert["certified"]} '
+        f'(bound {cert["bound"]:.3g}), {seconds:.2f} s')
+    training = {'samples': int(gram.n), 'seconds': round(seconds, 4), 'solver': sol.solver,
+                'status': str(sol.status), 'objective': float(sol.objective), 'rounds': int(sol.rounds),
+                'gram_condition': float(cond), 'timings': {k: round(v, 5) for k, v in times.items()}}
+    return ControllerSpec(kind='ifir', ts=config['ts'], nc=gram.nc, order=gram.m, H=sol.H, Gamma=sol.Gamma,
+                          reference_model=config.reference_model, passivity=cert, training=training)
+
+
+def _train_pid(data, config, model, say):
+    ts = config.pid_ts
+    prepared, times = _prepare(data, config, model, ts, say)
+    t0 = time.perf_counter()
+    fit = synthesize_pid(prepared.u, prepared.e, ts, segments=prepared.segments, valid=prepared.valid,
+                         derivative_filter_tau=config['pid.derivative_filter_tau'],
+                         passive=config['pid.passive'])
+    times['solve'] = time.perf_counter() - t0
+    seconds = sum(times.values())
+    spec = ControllerSpec(kind='pid', ts=ts, nc=data.u.shape[1], kp=fit.kp, ki=fit.ki, kd=fit.kd,
+                          derivative_filter_tau=config['pid.derivative_filter_tau'],
+                          reference_model=config.reference_model, passivity={},
+                          training={'samples': int(np.count_nonzero(prepared.valid)),
+                                    'seconds': round(seconds, 4), 'solver': 'pid_vrft',
+                                    'objective': float(fit.cost),
+                                    'timings': {k: round(v, 5) for k, v in times.items()}})
+    spec.passivity = verify_controller(spec).to_dict()
+    say(f'pid: kp {np.round(fit.kp, 4).tolist()} ki {np.round(fit.ki, 4).tolist()} '
+        f'kd {np.round(fit.kd, 5).tolist()}, passive {spec.passivity["certified"]}')
+    return spec
+
+
+def _data_summary(data):
+    n, nc = data.u.shape
+    return {'samples': int(n), 'channels': int(nc), 'ts': float(data.ts), 'seconds': float(n * data.ts),
+            'segments': None if data.segments is None else [int(s) for s in data.segments],
+            'u_rms': np.sqrt(np.mean(data.u ** 2, axis=0)).tolist(),
+            'y_rms': np.sqrt(np.mean(data.y ** 2, axis=0)).tolist()}
+
+
+def _json_default(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f'{type(obj).__name__} is not JSON serialisable')

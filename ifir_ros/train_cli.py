@@ -1,0 +1,57 @@
+"""``ifir_train --data DATA --config EXPERIMENT.yaml --out OUT_DIR`` (CONTRACTS.md).
+
+Exit 0 on success; on bad input exit 2 with one line on stderr naming the offending field; exit 1 with
+one line when the synthesis itself fails (no certified controller).
+"""
+import argparse
+import os
+import sys
+
+from .core.errors import IfirError, InputError
+from .core.files import load_probe_data
+from .core.trainer_config import load_trainer_config
+from .core.training import train, write_outputs
+
+
+def load_data(path):
+    """A probe ``.npz`` or a rosbag2 directory written by the probe node."""
+    if os.path.isdir(path):
+        from .runtime.recording import read_probe_bag
+        return read_probe_bag(path)
+    if not os.path.exists(path):
+        raise InputError('data', f'{path} does not exist')
+    return load_probe_data(path)
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog='ifir_train', description='Train passive iFIR (and baseline) '
+                                'velocity controllers from probe data by VRFT with certified passivity.')
+    p.add_argument('--data', required=True, help='probe data: .npz or rosbag2 directory')
+    p.add_argument('--config', required=True, help='experiment parameter YAML (trainer section)')
+    p.add_argument('--out', required=True, help='output directory for the controller files')
+    p.add_argument('--quiet', action='store_true', help='no progress output')
+    return p
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    progress = None if args.quiet else (lambda line: print(f'[ifir_train] {line}', flush=True))
+    try:
+        config = load_trainer_config(args.config)
+        data = load_data(args.data)
+        result = train(data, config, progress=progress)
+        paths = write_outputs(result, args.out)
+    except InputError as exc:
+        print(f'ifir_train: error: {exc}', file=sys.stderr)
+        return 2
+    except IfirError as exc:  # a solver failure or no certified controller: not the input's fault
+        print(f'ifir_train: training failed: {exc}', file=sys.stderr)
+        return 1
+    if progress:
+        for name, path in paths.items():
+            progress(f'wrote {path}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,149 @@
+"""Passive iFIR synthesis: optimality, constraints, certificate, closed-loop stability."""
+import numpy as np
+import pytest
+import scipy.signal as sig
+
+from ifir_ros.core.errors import InputError
+from ifir_ros.core.gram import dense_gram, regressor_rows
+from ifir_ros.core.passivity import certify, min_eig_grid
+from ifir_ros.core.synthesis import SynthesisOptions, synthesize_ifir
+
+TS = 0.005
+
+
+def plant_tf():
+    """Velocity plant 1/(J s + c) + r s / (s^2 + 2 z w s + w^2): rigid inertia + a 4 Hz mode."""
+    J, c, w, z, r = 0.08, 0.05, 2 * np.pi * 4.0, 0.02, 4.0
+    d2 = [1.0, 2 * z * w, w * w]
+    num = np.polyadd(d2, np.polymul([r, 0.0], [J, c]))
+    return num, np.polymul([J, c], d2)
+
+
+def vrft_data(n=3000, m=30, noise=2e-3, seed=0):
+    rng = np.random.default_rng(seed)
+    num, den = plant_tf()
+    numd, dend, _ = sig.cont2discrete((num, den), TS, method='zoh')
+    t = np.arange(n) * TS
+    u = sum(np.cos(2 * np.pi * f * t + rng.uniform(0, 6.3)) for f in np.geomspace(0.2, 40, 25)) / 5
+    y = sig.lfilter(np.ravel(numd), dend, u) + noise * rng.standard_normal(n)
+    a = np.exp(-TS / 0.05)
+    e = (y[1:] - a * y[:-1]) / (1 - a) - y[:-1]            # exact inverse of the ZOH 1st-order M_r
+    return dense_gram(e, u[:-1], m, TS), e, u[:-1], (np.ravel(numd), dend)
+
+
+@pytest.fixture(scope='module')
+def plant_data():
+    return vrft_data()
+
+
+@pytest.fixture(scope='module')
+def siso():
+    """Data fitted by a NON-passive iFIR (F(pi) < 0), so Theorem 1's constraints bind."""
+    rng = np.random.default_rng(5)
+    n, m = 3000, 30
+    e = rng.standard_normal(n)
+    h = np.zeros(m)
+    h[:3] = [1.0, 1.2, 0.1]                                     # F(pi) = 2 (1 - 1.2 + 0.1) < 0
+    u = np.convolve(e, h)[:n] + TS * 2.0 * np.cumsum(e) + 0.05 * rng.standard_normal(n)
+    return dense_gram(e, u, m, TS), e, u, None
+
+
+def test_unconstrained_equals_dense_lstsq(siso):
+    g, e, u, _ = siso
+    res = synthesize_ifir(g, SynthesisOptions(enforce_passivity=False))
+    phi, rows = regressor_rows(e, g.m, TS)
+    theta = np.linalg.lstsq(phi, u[rows], rcond=None)[0]
+    np.testing.assert_allclose(res.H[:, 0, 0], theta[:-1], rtol=1e-6, atol=1e-8 * np.abs(theta).max())
+    assert res.Gamma[0, 0] == pytest.approx(theta[-1], rel=1e-6)
+    assert res.objective == pytest.approx(np.mean((u[rows] - phi @ theta) ** 2), rel=1e-9)
+
+
+def test_unconstrained_non_passive_is_reported_uncertified(siso):
+    g = siso[0]
+    res = synthesize_ifir(g, SynthesisOptions(enforce_passivity=False))
+    assert min_eig_grid(res.H, 2 ** 16)[1].min() < 0          # independent check: it is not passive
+    assert res.status == 'unconstrained' and not res.certificate.certified
+
+
+def test_passive_solution_meets_every_constraint(siso):
+    g = siso[0]
+    opts = SynthesisOptions(eps=1e-3, grid_M=200, rho0=5.0, rho=0.9)
+    res = synthesize_ifir(g, opts)
+    h = res.H[:, 0, 0]
+    assert res.status == 'certified' and res.certificate.certified
+    assert np.all(np.abs(h) <= 5.0 * 0.9 ** np.arange(g.m) + 1e-12)
+    assert res.Gamma[0, 0] >= 0
+    thq = np.linspace(0, np.pi, 201)
+    F = 2 * np.cos(np.outer(thq, np.arange(g.m))) @ h
+    assert F.min() >= 1e-3 - 1e-7                              # Theorem 1's sampled rows
+    assert certify(res.H, res.Gamma).certified                  # independent re-check
+    free = synthesize_ifir(g, SynthesisOptions(enforce_passivity=False))
+    assert res.objective > free.objective                      # the constraints bind here
+
+
+def test_solvers_and_methods_reach_the_same_optimum(siso):
+    g = siso[0]
+    base = dict(eps=1e-3, grid_M=100)
+    ref = synthesize_ifir(g, SynthesisOptions(**base))
+    for kw in (dict(solver='piqp'), dict(solver='clarabel'), dict(method='dual'),
+               dict(solver='osqp', tol=1e-8)):
+        res = synthesize_ifir(g, SynthesisOptions(**base, **kw))
+        assert res.certificate.certified, kw
+        assert res.objective == pytest.approx(ref.objective, rel=1e-5), kw
+
+
+def closed_loop_poles(h, gamma, plant):
+    """Poles of the loop u = C(r - y), C(z) = sum h_k z^-k + TS gamma / (1 - z^-1), y = P u."""
+    bp, ap = plant                                              # P = bp(z^-1) / ap(z^-1)
+    bc = np.convolve(h, [1.0, -1.0])
+    bc[0] += TS * gamma
+    ac = np.array([1.0, -1.0])
+    a, b = np.convolve(ac, ap), np.convolve(bc, bp)             # coefficients of z^0, z^-1, ...
+    char = np.zeros(max(len(a), len(b)))
+    char[:len(a)] += a
+    char[:len(b)] += b                                          # left-aligned: powers of z^-1
+    return np.roots(char)
+
+
+def test_passive_controller_stabilises_flexible_plant(plant_data):
+    g, _, _, plant = plant_data
+    res = synthesize_ifir(g, SynthesisOptions(eps=1e-3, grid_M=200))
+    assert res.certificate.certified
+    poles = closed_loop_poles(res.H[:, 0, 0], res.Gamma[0, 0], plant)
+    assert np.max(np.abs(poles)) < 1.0
+
+
+def test_mimo_passive_certified_symmetric_psd():
+    rng = np.random.default_rng(3)
+    nc, m, n = 2, 12, 2500
+    e = rng.standard_normal((n, nc))
+    Htrue = rng.normal(size=(m, nc, nc)) * 0.6 ** np.arange(m)[:, None, None]
+    u = np.stack([sum(np.convolve(e[:, j], Htrue[:, i, j])[:n] for j in range(nc))
+                  for i in range(nc)], axis=1) + 0.01 * rng.standard_normal((n, nc))
+    g = dense_gram(e, u, m, TS)
+    free = synthesize_ifir(g, SynthesisOptions(enforce_passivity=False))
+    assert not free.certificate.certified
+    for method in ('dual', 'primal'):
+        res = synthesize_ifir(g, SynthesisOptions(eps=1e-3, grid_M=64, rho0=2.0, rho=0.9, method=method))
+        assert res.certificate.certified, method
+        np.testing.assert_array_equal(res.Gamma, res.Gamma.T)
+        assert np.linalg.eigvalsh(res.Gamma)[0] >= 0
+        assert np.all(np.abs(res.H) <= 2.0 * 0.9 ** np.arange(m)[:, None, None] / nc + 1e-12)
+        th = np.linspace(0, np.pi, 65)
+        ph = np.exp(-1j * np.outer(th, np.arange(m)))
+        G = np.einsum('rk,kij->rij', ph, res.H)
+        lam = np.linalg.eigvalsh(G + np.conj(np.swapaxes(G, 1, 2)))[:, 0]
+        assert lam.min() >= 1e-3 - 1e-6
+        assert res.objective >= free.objective
+        if method == 'dual':
+            ref = res.objective
+        else:
+            assert res.objective == pytest.approx(ref, rel=1e-5)
+
+
+@pytest.mark.parametrize('field,value', [('rho', 1.0), ('rho', 0.0), ('rho0', 0.5), ('eps', -1.0),
+                                         ('grid_M', 1), ('solver', 'cplex'), ('max_rounds', 0),
+                                         ('method', 'x')])
+def test_options_validation_names_field(field, value):
+    with pytest.raises(InputError, match=field):
+        SynthesisOptions(**{field: value})

@@ -402,6 +402,13 @@ class Fr3Sim:
             return POSITION_ABORT
         return None
 
+    def abort(self, name):
+        """Abort from outside (e.g. the bridge's communication-loss check): brake, set ``error``."""
+        if not isinstance(name, str) or not name:
+            raise InputError('name', 'an abort needs a non-empty reason')
+        if self.error is None:
+            self._abort(name)
+
     def _abort(self, name):
         """Refuse the command and brake: zero torque and all arm joints frozen until recover()."""
         self.error = name

@@ -230,3 +230,24 @@ def test_recovery_after_position_abort_lets_the_arm_back():
     for _ in range(150):
         s = sim.step(np.array([0, 0, 0, -4.0, 0, 0, 0]))
     assert sim.error is None and s.q[3] < fr3.Q_MAX[3] - 0.01 and s.dq[3] < 0
+
+
+def test_external_abort_brakes_until_recover():
+    """The bridge's communication-loss check aborts through the public hook: the arm brakes."""
+    import numpy as np
+    from sim_bridge import Fr3Sim
+    sim = Fr3Sim(payload='none', seed=0)
+    sim.reset('home')
+    for _ in range(20):
+        sim.step(np.array([0, 0, 0, 0, 0, 0, 2.0]))
+    sim.abort('communication_constraints_violation')
+    assert sim.error == 'communication_constraints_violation'
+    q0 = sim.step(np.array([0, 0, 0, 0, 0, 0, 5.0])).q.copy()
+    for _ in range(50):
+        s = sim.step(np.array([0, 0, 0, 0, 0, 0, 5.0]))
+    np.testing.assert_allclose(s.q, q0, atol=1e-9)
+    sim.recover()
+    assert sim.error is None
+    for _ in range(50):
+        s = sim.step(np.array([0, 0, 0, 0, 0, 0, 1.0]))
+    assert abs(s.q[6] - q0[6]) > 1e-4

@@ -226,3 +226,15 @@ def test_prepare_from_1khz_data():
     assert np.array_equal(data.valid, valid)
     g = data.gram(3)
     assert g.n == np.sum(valid) - 2 * 2 and g.R.shape == (4, 4)
+
+
+def test_resample_by_one_is_identity_for_both_methods():
+    """The 1 kHz PID is trained at the data rate: D = 1 must not filter (and must not fail)."""
+    import numpy as np
+    from ifir_ros.core.vrft import resample
+    rng = np.random.default_rng(3)
+    u, y = rng.normal(size=(50, 2)), rng.normal(size=(50, 2))
+    for method in ('mean', 'fir'):
+        us, ys = resample(u, y, 1, method=method, segments=[0, 20])
+        np.testing.assert_array_equal(us, u)
+        np.testing.assert_array_equal(ys, y)

@@ -99,7 +99,7 @@ def write_outputs(result, out_dir):
 def _prepare(data, config, model, ts, say):
     t0 = time.perf_counter()
     factor = vrft.factor_for(data.ts, ts)
-    u, y = vrft.resample(data.u, data.y, factor, method=config['vrft.resample'])
+    u, y = vrft.resample(data.u, data.y, factor, method=config['vrft.resample'], segments=data.segments)
     segments = vrft.resample_segments(data.segments, factor)
     t1 = time.perf_counter()
     e, valid = vrft.virtual_error(y, model, ts, method=config['vrft.inverse'], segments=segments,

@@ -74,6 +74,8 @@ def resample(u, y, factor, method='mean', segments=None):
 
 
 def _resample_one(u, y, factor, method):
+    if factor == 1:  # nothing to decimate: no anti-alias filter either
+        return u.copy(), y.copy()
     n_out = u.shape[0] // factor
     if method == 'mean':
         u_s = u[:n_out * factor].reshape(n_out, factor, -1).mean(axis=1)

@@ -106,3 +106,19 @@ def test_cartesian_probe_stays_in_sphere_and_records_force():
     F = cfg.cartesian_kp * (p_c + off - kin.flange_position(probe.q[k])) + cfg.cartesian_kd * (doff - v)
     np.testing.assert_allclose(probe.u[k], F, atol=1e-9)
     np.testing.assert_allclose(probe.y[k], v, atol=1e-12)
+
+
+def test_multisine_is_exactly_periodic_on_the_sample_grid():
+    """Snapped to a whole number of 10 ms, the excitation repeats sample for sample (the IV needs it)
+    while the frequencies stay within 0.1 % of the paper's uniform grid in [1, 10] rad/s."""
+    import numpy as np
+    from ifir_ros.runtime.probe import ProbeConfig, ProbeRuntime
+    cfg = ProbeConfig(duration=20.0)
+    assert abs(cfg.period / 0.001 - round(cfg.period / 0.001)) < 1e-9
+    assert abs(cfg.period / 0.005 - round(cfg.period / 0.005)) < 1e-9
+    np.testing.assert_allclose(cfg.frequencies, np.linspace(1.0, 10.0, 10), rtol=1e-3)
+    probe = ProbeRuntime(cfg)
+    shape = probe._shape[:, 0]
+    P = int(round(cfg.period / 0.001))
+    inner = slice(1000, len(shape) - P - 1000)       # away from the fade-in and fade-out
+    np.testing.assert_allclose(shape[inner], shape[P:][inner], atol=1e-12)

@@ -37,6 +37,9 @@ TRAINER_SCHEMA = Schema('trainer', (
     Param('vrft.fast_pole_tau', 'double', 0.0, 'fast pole time constant [s] (0: ts)', min=0.0),
     Param('vrft.prefilter', 'string', 'none', 'VRFT prefilter L applied to u and e',
           choices=('none', 'campi')),
+    Param('vrft.iv', 'string', 'none', 'instrumental variables for the iFIR fit against noise bias: '
+          'period = the record shifted by one period of the (periodic) probe excitation',
+          choices=('none', 'period')),
     Param('vrft.resample', 'string', 'mean', 'anti-alias method when decimating data to ts',
           choices=('mean', 'fir')),
     Param('vrft.max_condition', 'double', 1e13, 'refuse data whose Gram condition number exceeds this '

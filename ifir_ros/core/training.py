@@ -20,6 +20,10 @@ from .reference import ReferenceModel
 from .synthesis import SynthesisOptions, synthesize_ifir
 from .verify import verify_controller
 
+# The IV Gram is projected on the PSD cone, so directions the excitation never reached have no
+# curvature; this relative ridge (of trace(R)/p) makes the fit unique there without biasing it.
+IV_RIDGE_FLOOR = 1e-6
+
 
 @dataclass
 class TrainingResult:
@@ -59,20 +63,25 @@ def train(data, config, progress=None):
     _check_length(prepared, config['order'])
     t0 = time.perf_counter()
     gram = ifir_gram(prepared.e, prepared.u, config['order'], config['ts'], prepared.segments, prepared.valid)
-    stage_times['gram'] = time.perf_counter() - t0
     cond = gram.condition_number()
-    say(f'gram: {gram.n} rows, {gram.n_params} parameters per output, condition number {cond:.3g} '
-        f'({stage_times["gram"] * 1e3:.1f} ms)')
     if cond > config['vrft.max_condition'] and config['ridge'] == 0.0:
         raise InputError('data', f'the input does not excite the controller class: Gram condition number '
                                  f'{cond:.3g} > vrft.max_condition {config["vrft.max_condition"]:.3g} '
                                  f'(use richer excitation, a lower order, or ridge > 0)')
+    ridge = config['ridge']
+    if config['vrft.iv'] == 'period':
+        gram = _period_iv_gram(prepared, _period_samples(data, config['ts']), config['order'], config['ts'])
+        ridge = max(ridge, IV_RIDGE_FLOOR)
+    stage_times['gram'] = time.perf_counter() - t0
+    say(f'gram: {gram.n} rows, {gram.n_params} parameters per output, condition number {cond:.3g}'
+        + (' (instrumental variables: one excitation period)' if config['vrft.iv'] == 'period' else '')
+        + f' ({stage_times["gram"] * 1e3:.1f} ms)')
 
     variants = [('ifir', config['passivity.enforce'])]
     if 'ifir_unconstrained' in config['baselines']:
         variants.append(('ifir_unconstrained', False))
     for name, passive in variants:
-        result.specs[name] = _train_ifir(name, gram, config, passive, stage_times, cond, say)
+        result.specs[name] = _train_ifir(name, gram, config, passive, stage_times, cond, ridge, say)
         result.report['controllers'][name] = result.specs[name].training
     if 'pid' in config['baselines']:
         result.specs['pid'] = _train_pid(data, config, model, say)
@@ -123,6 +132,42 @@ class _Prepared:
     segments: object
 
 
+def _period_samples(data, ts):
+    """Samples per period of the probe excitation at ts (period IV needs a whole number)."""
+    meta = data.meta if isinstance(data.meta, dict) else json.loads(data.meta or '{}')
+    period = (meta.get('excitation') or {}).get('period_s')
+    if not period:
+        raise InputError('vrft.iv', "'period' needs a periodic excitation: the data's meta has no "
+                                    'excitation.period_s')
+    samples = period / ts
+    if abs(samples - round(samples)) > 1e-6 * samples:
+        raise InputError('vrft.iv', f'the excitation period {period} s is not a whole number of samples '
+                                    f'at ts = {ts} s')
+    return int(round(samples))
+
+
+def _period_iv_gram(prepared, period, order, ts):
+    """IV Gram pairing each sample with the same instant one excitation period later.
+
+    Within each segment [a, b): record 1 is e[a:b-P] with its u, the instrument e[a+P:b]. The
+    excitation repeats exactly, the measurement noise does not, so the noise that plain least
+    squares fits (e.g. the probe's PD reacting to noise, an anti-passive u-e relation) averages out.
+    """
+    e, u, valid = prepared.e, prepared.u, prepared.valid
+    starts = [0] if prepared.segments is None else [int(s) for s in prepared.segments]
+    bounds = list(zip(starts, starts[1:] + [len(e)]))
+    parts = [(a, b) for a, b in bounds if b - a > period + order]
+    if not parts:
+        raise InputError('vrft.iv', f'no segment is longer than one excitation period ({period} samples) '
+                                    f'plus the order {order}')
+    e1 = np.concatenate([e[a:b - period] for a, b in parts])
+    e2 = np.concatenate([e[a + period:b] for a, b in parts])
+    u1 = np.concatenate([u[a:b - period] for a, b in parts])
+    v = np.concatenate([valid[a:b - period] & valid[a + period:b] for a, b in parts])
+    seg = np.cumsum([0] + [b - a - period for a, b in parts[:-1]]).astype(np.int64)
+    return vrft.iv_gram(e1, e2, u1, order, ts, segments=seg, valid=v)
+
+
 def _check_length(prepared, order):
     usable = int(np.count_nonzero(prepared.valid))
     needed = 4 * (order + 1)
@@ -131,10 +176,10 @@ def _check_length(prepared, order):
                                  f'{order} (need at least {needed}); record longer or lower the order')
 
 
-def _train_ifir(name, gram, config, passive, stage_times, cond, say):
+def _train_ifir(name, gram, config, passive, stage_times, cond, ridge, say):
     options = SynthesisOptions(
         enforce_passivity=passive, eps=config['passivity.eps'], grid_M=config['passivity.grid_M'],
-        rho0=config['passivity.rho0'], rho=config['passivity.rho'], ridge=config['ridge'],
+        rho0=config['passivity.rho0'], rho=config['passivity.rho'], ridge=ridge,
         solver=config['solver'], max_rounds=config['passivity.max_rounds'],
         certificate_grid=config['passivity.certificate_grid'])
     say(f'{name}: solving ({"passive" if passive else "unconstrained"}, solver {options.solver})')

@@ -23,6 +23,7 @@ from ifir_ros.runtime.controller import (TaskGains, _positive, _vector, load_kin
 __all__ = ['ProbeConfig', 'ProbeRuntime', 'icosahedron_axes', 'multisine_shape']
 
 TS_PROBE = 0.001
+_PERIOD_GRID = 0.01   # [s] the multisine period is a multiple of this
 
 
 def icosahedron_axes():
@@ -154,9 +155,23 @@ class ProbeConfig:
             set_(key, _vector(key, getattr(self, key), n))
 
     @property
+    def period(self):
+        """Common period T of the multisine [s], a whole number of 10 ms (so of every sample grid).
+
+        The paper's frequencies, uniformly spaced by dw in [w_min, w_max], repeat every 2 pi/dw
+        (6.283 s for 10 sines in [1, 10] rad/s), which is no whole number of samples. Snapping T to
+        10 ms makes the excitation exactly periodic at 1 kHz and at the controller rate, so one
+        period shifted is an instrument with independent noise (instrumental-variable VRFT).
+        """
+        dw = (self.w_max - self.w_min) / (self.n_sines - 1) if self.n_sines > 1 else self.w_min
+        return max(round(2 * np.pi / dw / _PERIOD_GRID), 1) * _PERIOD_GRID
+
+    @property
     def frequencies(self):
-        """(n_sines,) excitation frequencies [rad/s]."""
-        return np.linspace(self.w_min, self.w_max, self.n_sines)
+        """(n_sines,) excitation frequencies [rad/s]: the paper's uniform grid snapped to 2 pi k/T."""
+        w0 = 2 * np.pi / self.period
+        k = np.maximum(np.round(np.linspace(self.w_min, self.w_max, self.n_sines) / w0), 1)
+        return k * w0
 
     @property
     def phases(self):
@@ -328,6 +343,7 @@ class ProbeRuntime:
             'excitation': {
                 'type': 'multisine_position_pd', 'n_sines': int(cfg.n_sines),
                 'frequencies_rad_s': cfg.frequencies.tolist(), 'phases_rad': cfg.phases.tolist(),
+                'period_s': cfg.period, 'w_min': cfg.w_min, 'w_max': cfg.w_max,
                 'amplitude_per_sine': None if self.amplitudes is None else self.amplitudes.tolist(),
                 'duration_s': cfg.duration, 'taper_s': cfg.taper_time,
                 'directions': None if self.directions is None else self.directions.tolist(),

@@ -1,0 +1,128 @@
+"""Training pipeline and the ifir_train CLI (CONTRACTS.md) on data from a known plant."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+from scipy import signal
+
+from ifir_ros.core.errors import InputError
+from ifir_ros.core.files import ProbeData, load_controller, save_probe_data
+from ifir_ros.core.trainer_config import trainer_config
+from ifir_ros.core.training import train, write_outputs
+from ifir_ros.core.verify import verify_controller
+
+PERIOD = 6.28  # s, a whole number of samples at 1 kHz and 200 Hz
+
+
+def plant_data(seconds=40.0, noise=1e-4, seed=0):
+    """Closed-loop P-probe of a rigid inertia J = 0.1 with viscous damping b = 0.2 at 1 kHz.
+
+    The reference is a position multisine periodic in PERIOD; u = kp (q_ref - q) - kd dq.
+    """
+    ts = 0.001
+    n = int(seconds / ts)
+    t = np.arange(n) * ts
+    w = 2 * np.pi / PERIOD * np.arange(1, 11)
+    q_ref = 0.05 * np.sin(np.outer(t, w) + np.linspace(0, np.pi, 10)).sum(axis=1)
+    rng = np.random.default_rng(seed)
+    J, b, kp, kd = 0.1, 0.2, 20.0, 2.0
+    q = dq = 0.0
+    u = np.zeros(n)
+    y = np.zeros(n)
+    for k in range(n):
+        y[k] = dq + noise * rng.normal()
+        u[k] = kp * (q_ref[k] - q) - kd * y[k]
+        ddq = (u[k] - b * dq) / J
+        dq += ts * ddq      # semi-implicit Euler: exact enough for a test plant
+        q += ts * dq
+    meta = {'excitation': {'period_s': PERIOD, 'frequencies_rad_s': w.tolist(), 'w_min': 1.0, 'w_max': 10.0,
+                           'n_sines': 10}}
+    return ProbeData(u=u[:, None], y=y[:, None], ts=ts, meta=meta)
+
+
+def config(**values):
+    base = {'ts': 0.005, 'order': 20, 'baselines': ['pid', 'ifir_unconstrained'], 'pid': {'ts': 0.001},
+            'passivity': {'eps': 1e-4}}
+    base.update(values)
+    return trainer_config(base)
+
+
+def test_rigid_plant_gives_the_ideal_pi_and_certified_files(tmp_path):
+    """For P = 1/(J s + b) and M_r = 1/(tau s + 1) the ideal controller is the PI J/tau + b/(tau s).
+
+    Both the passive iFIR (m = 20) and the PID must find kp ~ J/tau = 2 and ki ~ b/tau = 4.
+    """
+    result = train(plant_data(), config())
+    pid = result.specs['pid']
+    assert pid.kp[0][0] == pytest.approx(2.0, rel=0.05)
+    assert pid.ki[0][0] == pytest.approx(4.0, rel=0.1)
+    ifir = result.specs['ifir']
+    assert ifir.passivity['certified'] is True
+    assert verify_controller(ifir).certified
+    # The iFIR's static gain of the FIR part and its integral gain match the same PI.
+    assert np.sum(np.asarray(ifir.H)) == pytest.approx(2.0, rel=0.1)
+    assert np.asarray(ifir.Gamma)[0, 0] == pytest.approx(4.0, rel=0.15)
+    paths = write_outputs(result, tmp_path)
+    for name in ('ifir', 'pid', 'ifir_unconstrained'):
+        spec = load_controller(paths[name])
+        assert spec.kind == ('pid' if name == 'pid' else 'ifir')
+    report = json.loads((tmp_path / 'training.json').read_text())
+    assert set(report['controllers']) == {'ifir', 'pid', 'ifir_unconstrained'}
+    assert report['controllers']['ifir']['timings']['solve'] > 0
+
+
+def test_period_iv_removes_the_noise_bias_of_least_squares():
+    """With noisy dq, least squares shrinks kp (errors in variables); the period IV does not.
+
+    Order 1 (a PI) is exactly identifiable from ten sines; the noise-free fit is the reference.
+    """
+    clean = train(plant_data(seconds=60.0, noise=1e-4, seed=1), config(order=1, baselines=[]))
+    noisy = plant_data(seconds=60.0, noise=0.05, seed=1)
+    ls = train(noisy, config(order=1, baselines=[]))
+    iv = train(noisy, config(order=1, baselines=[], vrft={'iv': 'period'}))
+    kp = lambda r: float(np.asarray(r.specs['ifir'].H)[0, 0, 0])  # noqa: E731
+    assert kp(ls) < 0.5 * kp(clean)                     # biased low by the noise
+    assert kp(iv) == pytest.approx(kp(clean), rel=0.1)  # the bias is gone
+    assert iv.specs['ifir'].passivity['certified']
+
+
+def test_iv_needs_a_periodic_excitation():
+    data = plant_data(seconds=20.0)
+    data = ProbeData(u=data.u, y=data.y, ts=data.ts, meta={})
+    with pytest.raises(InputError) as info:
+        train(data, config(vrft={'iv': 'period'}))
+    assert info.value.field == 'vrft.iv'
+
+
+def test_too_short_and_non_exciting_data_are_refused():
+    with pytest.raises(InputError, match='too few'):
+        train(plant_data(seconds=0.3), config(order=200))
+    flat = ProbeData(u=np.ones((20000, 1)), y=np.ones((20000, 1)) * 0.1, ts=0.001)
+    with pytest.raises(InputError, match='does not excite'):
+        train(flat, config(baselines=[]))
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, '-m', 'ifir_ros.train_cli', *args], capture_output=True, text=True)
+
+
+def test_cli_writes_files_and_reports_bad_input_in_one_line(tmp_path):
+    data = tmp_path / 'probe.npz'
+    save_probe_data(data, plant_data(seconds=20.0))
+    cfg = tmp_path / 'exp.yaml'
+    cfg.write_text(yaml.safe_dump({'trainer': {'ros__parameters': {'order': 10, 'baselines': ['pid']}}}))
+    out = tmp_path / 'out'
+    ok = _cli('--data', str(data), '--config', str(cfg), '--out', str(out))
+    assert ok.returncode == 0, ok.stderr
+    assert (out / 'ifir.yaml').exists() and (out / 'pid.yaml').exists() and (out / 'training.json').exists()
+    assert not (out / 'ifir_unconstrained.yaml').exists()
+    cfg.write_text(yaml.safe_dump({'trainer': {'ros__parameters': {'order': -3}}}))
+    bad = _cli('--data', str(data), '--config', str(cfg), '--out', str(out))
+    assert bad.returncode == 2
+    assert bad.stderr.strip().count('\n') == 0 and 'order' in bad.stderr and 'Traceback' not in bad.stderr
+    cfg.write_text(yaml.safe_dump({'trainer': {'ros__parameters': {'order': 10}}}))
+    missing = _cli('--data', str(tmp_path / 'nope.npz'), '--config', str(cfg), '--out', str(out))
+    assert missing.returncode == 2 and 'data' in missing.stderr

@@ -46,7 +46,9 @@ def test_joint_amplitude_respects_position_and_velocity_limits():
 
 def test_frequencies_and_phases_as_in_the_paper():
     cfg = ProbeConfig()
-    np.testing.assert_allclose(cfg.frequencies, np.arange(1.0, 11.0))
+    # Uniformly spaced in [1, 10] rad/s as the paper, snapped (< 0.1 %) to an exact common period.
+    np.testing.assert_allclose(cfg.frequencies, np.arange(1.0, 11.0), rtol=1e-3)
+    np.testing.assert_allclose(np.diff(cfg.frequencies), 2 * np.pi / cfg.period)
     np.testing.assert_allclose(cfg.phases, np.linspace(0, np.pi, 10))
     assert cfg.duration == 180.0 and ProbeConfig(space='cartesian').duration == 60.0
 

@@ -1,0 +1,52 @@
+# Cartesian velocity control with one SISO iFIR (order 500) per axis, M_r1 = 1/(0.05 s + 1)
+# (paper Sec. VI-A, Table II row "SISO M_r1"). One file for every node (--ros-args --params-file).
+bridge:
+  ros__parameters:
+    time_mode: lockstep
+    lockstep_period_ticks: 5
+    payload: none
+    pose: cartesian_train
+    dq_noise_std: 0.005            # rad/s, white (recorded choice, see experiment.notes)
+    seed: 0
+
+probe:
+  ros__parameters:
+    space: cartesian
+    duration: 60.0                 # 1 min over six directions, as the paper
+    n_sines: 10
+    w_min: 1.0
+    w_max: 10.0
+    radius: 0.05                   # within a 0.1 m diameter
+    out_dir: probe_data
+
+trainer:
+  ros__parameters:
+    ts: 0.005
+    order: 500
+    reference_model: {kind: first_order, tau: 0.05}
+    passivity: {enforce: true, eps: 1.0e-3, grid_M: 400, rho0: 10000.0, rho: 0.995}
+    baselines: [pid]
+    pid: {ts: 0.001}
+
+controller:
+  ros__parameters:
+    space: cartesian
+    mode: ifir
+    rate_hz: 200.0
+    controller_file: controllers/ifir.yaml
+
+experiment:
+  ros__parameters:
+    title: "One SISO iFIR (order 500) and one SISO PID per Cartesian axis, M_r1 = 1/(0.05 s + 1)"
+    case: SISO M_r1
+    space: cartesian
+    controllers: [pid, ifir]
+    siso_per_axis: true
+    train: {payload: none, pose: cartesian_train}
+    eval: {payload: none, pose: cartesian_train}
+    profiles: [random, trapezoid, bode]
+    random: {amplitude: 0.1, w_min: 1.0, w_max: 15.0, n: 10, duration: 6.0}
+    trapezoid: {v_max: 0.1, t_ramp: 0.3, t_flat: 0.6, duration: 3.0}
+    direction: [1.0, 1.0, 1.0]
+    bode: {frequencies: [2.0, 4.0, 8.0, 12.0, 20.0, 30.0], amplitude: 0.1, periods: 3, settle: 1.0}
+    paper: {profiles: [random, trapezoid], pid: [0.326, 0.113], ifir: [0.246, 0.091], improvement_pct: [24.6, 19.7]}

@@ -1,0 +1,54 @@
+# Controllers trained on the 100 cm strip, evaluated on the 57 cm strip without retraining (paper Sec. V, Table I row "dynamics change (without retraining)"). One file for every node: `--ros-args --params-file config/joint_nominal.yaml`.
+bridge:
+  ros__parameters:
+    time_mode: lockstep
+    lockstep_period_ticks: 5
+    payload: strip
+    pose: joint_space
+    strip_length: 1.0
+    strip_width: 0.030
+    strip_thickness: 0.003
+    strip_damping_ratio: 0.01      # beech material damping 0.5-1 % (fr3.md)
+    strip_segments: 10
+    dq_noise_std: 0.0005           # rad/s, white; the FR3 publishes a filtered derivative of q
+    seed: 0
+
+probe:
+  ros__parameters:
+    space: joint
+    joints: [fr3_joint7]
+    duration: 180.0                # 3 min as the paper
+    n_sines: 10
+    w_min: 1.0
+    w_max: 10.0
+    out_dir: probe_data
+
+trainer:
+  ros__parameters:
+    ts: 0.005                      # iFIR at 200 Hz
+    order: 500
+    reference_model: {kind: first_order, tau: 0.05}
+    passivity: {enforce: true, eps: 1.0e-4, grid_M: 1000, rho0: 1000.0, rho: 0.995}
+    baselines: [pid]
+    pid: {ts: 0.001}               # PID at 1 kHz on full-rate measurements, as the paper
+
+controller:
+  ros__parameters:
+    space: joint
+    joints: [fr3_joint7]
+    mode: ifir
+    rate_hz: 200.0
+    controller_file: controllers/ifir.yaml
+
+experiment:
+  ros__parameters:
+    title: "Controllers trained on the 100 cm strip, evaluated on the 57 cm strip without retraining"
+    case: dynamics change (without retraining)
+    space: joint
+    controllers: [pid, ifir]
+    train: {payload: strip, strip_length: 1.0, pose: joint_space}
+    eval: {payload: strip, strip_length: 0.57, pose: joint_space}
+    profiles: [step, bode]
+    step: {amplitude: 1.0, t0: 0.2, duration: 2.5}
+    bode: {frequencies: [1.0, 2.0, 4.0, 8.0, 12.0, 20.0, 30.0], amplitude: 1.0, periods: 3, settle: 1.0}
+    paper: {profiles: [step], pid: [0.146], ifir: [0.105], improvement_pct: [28.1]}

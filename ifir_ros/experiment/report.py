@@ -1,0 +1,201 @@
+"""report.md, results.json and the PNG figures of one experiment, and the combined table."""
+import json
+import os
+
+import numpy as np
+from scipy import signal as sps
+
+from .. import plots
+from ..core.passivity import fir_hermitian
+from .run import SIM_DT, bode_point
+
+NAMES = ('pid', 'ifir', 'ifir_unconstrained')
+
+
+def _fmt(x, digits=3):
+    if x is None:
+        return '—'
+    if isinstance(x, str):
+        return x
+    return f'{x:.{digits}f}'
+
+
+def results_json(outcome):
+    """The CONTRACTS.md results object (plus Bode points and wall times)."""
+    from .run import summary_rows
+    setup = outcome.setup
+    res = {'experiment': setup.name, 'rows': summary_rows(outcome),
+           'training_seconds': {n: s.training.get('seconds') for n, s in outcome.specs.items()},
+           'passivity': {n: {'certified': bool(s.passivity.get('certified')),
+                             'min_eig_F': s.passivity.get('min_eig_F'), 'bound': s.passivity.get('bound')}
+                         for n, s in outcome.specs.items()},
+           'bode': bode_table(outcome), 'wall_seconds': {k: round(v, 2) for k, v in outcome.wall.items()}}
+    return res
+
+
+def bode_table(outcome):
+    """{controller: {'w': [...], 'gain': [[per channel]], 'phase': [...]}} from the Bode runs."""
+    out = {}
+    settle = outcome.setup.exp['bode.settle']
+    for run in outcome.runs:
+        if run.profile != 'bode':
+            continue
+        point = bode_point(run, settle)
+        entry = out.setdefault(run.controller, {'w': [], 'gain': [], 'phase': [], 'stable': []})
+        entry['w'].append(run.w)
+        entry['stable'].append(run.stable)
+        entry['gain'].append(None if point is None else point[0].tolist())
+        entry['phase'].append(None if point is None else point[1].tolist())
+    return out
+
+
+def open_loop_estimate(outcome):
+    """Plant u -> y at the probe's excitation frequencies by DFT ratio (exact for the excited bins)."""
+    data = outcome.data
+    meta = data.meta if isinstance(data.meta, dict) else json.loads(data.meta or '{}')
+    exc = meta.get('excitation', {})
+    ws = np.asarray(exc.get('frequencies_rad_s') or np.linspace(1, 10, 10), float)
+    segments = list(data.segments) if data.segments is not None else [0]
+    bounds = segments + [len(data.u)]
+    s0, s1 = bounds[0], bounds[1]
+    u, y = data.u[s0:s1, 0], data.y[s0:s1, 0]
+    resp = []
+    for w in ws:
+        U = _bin(u, w, data.ts)
+        Y = _bin(y, w, data.ts)
+        resp.append(Y / U)
+    return ws, np.array(resp)
+
+
+def _bin(x, w, ts):
+    n = len(x)
+    periods = np.floor(n * ts * w / (2 * np.pi))
+    n = int(round(periods * 2 * np.pi / w / ts)) if periods >= 1 else n
+    return np.exp(-1j * w * ts * np.arange(n)) @ x[:n]
+
+
+def write_report(outcome, out_dir):
+    """Write results.json, report.md and the figures; returns the results dict."""
+    setup, exp = outcome.setup, outcome.setup.exp
+    res = results_json(outcome)
+    figures = write_figures(outcome, out_dir)
+    with open(os.path.join(out_dir, 'results.json'), 'w') as f:
+        json.dump(res, f, indent=2)
+    lines = [f'# {setup.name}: {exp["title"] or setup.name}', '',
+             f'Setup: probed with payload `{exp["train.payload"]}`'
+             + (f' (strip {exp["train.strip_length"]:.2f} m)' if exp['train.payload'] == 'strip' else '')
+             + f' at pose `{exp["train.pose"]}`; evaluated with `{exp["eval.payload"]}`'
+             + (f' (strip {exp["eval.strip_length"]:.2f} m)' if exp['eval.payload'] == 'strip' else '')
+             + f' at pose `{exp["eval.pose"]}`. Reference model: `{setup.trainer.reference_model}`. '
+             f'iFIR order {setup.trainer["order"]} at {1 / setup.trainer["ts"]:g} Hz; PID at '
+             f'{1 / setup.trainer.pid_ts:g} Hz. Configuration: `{os.path.basename(setup.path)}`.', '',
+             '## Results (simulation) and the paper', '',
+             '| case | profile | PID | iFIR | iFIR unconstrained | improvement % | stable (PID / iFIR / unc.) '
+             '| paper PID | paper iFIR | paper improvement % |', '|' + '---|' * 10]
+    for row in res['rows']:
+        n, st, paper = row['nrmse'], row['stable'], row.get('paper', {})
+        unc = n['ifir_unconstrained'] if st['ifir_unconstrained'] is not False else 'unstable'
+        lines.append(f'| {row["case"]} | {row["profile"]} | {_fmt(n["pid"])} | {_fmt(n["ifir"])} | '
+                     f'{_fmt(unc)} | {_fmt(row["improvement_pct"], 1)} | '
+                     + ' / '.join('—' if st[c] is None else ('yes' if st[c] else 'NO') for c in NAMES)
+                     + f' | {_fmt(paper.get("pid"))} | {_fmt(paper.get("ifir"))} | '
+                     f'{_fmt(paper.get("improvement_pct"), 1)} |')
+    lines += ['', *comparison_notes(res), '', '## Controllers', '',
+              '| controller | training [s] | solver | certified passive | min eig F (grid) | bound on [0, π] |',
+              '|---|---|---|---|---|---|']
+    for name, spec in outcome.specs.items():
+        p = spec.passivity
+        lines.append(f'| {name} | {_fmt(spec.training.get("seconds"), 2)} | {spec.training.get("solver")} | '
+                     f'{"yes" if p.get("certified") else "NO"} | {_fmt(p.get("min_eig_F"), 6)} | '
+                     f'{_fmt(p.get("bound"), 6)} |')
+    data = outcome.data
+    lines += ['', '## Probing data', '',
+              f'{data.u.shape[0]} samples at {1 / data.ts:g} Hz ({data.u.shape[0] * data.ts:.0f} s), '
+              f'{data.u.shape[1]} channel(s), {len(data.segments) if data.segments is not None else 1} '
+              f'segment(s); excitation {exp_band(data)}. The estimated open-loop response is in '
+              '`open_loop.png`.', '', '## Figures', '']
+    lines += [f'![{name}]({name})' for name in figures]
+    if exp['notes']:
+        lines += ['', '## Choices in the simulated setup', ''] + [f'- {n}' for n in exp['notes']]
+    lines += ['', f'Wall time: {outcome.wall.get("total", 0):.1f} s (probe + training '
+                  f'{outcome.wall.get("probe_and_train", 0):.1f} s).', '']
+    with open(os.path.join(out_dir, 'report.md'), 'w') as f:
+        f.write('\n'.join(lines))
+    return res
+
+
+def exp_band(data):
+    meta = data.meta if isinstance(data.meta, dict) else json.loads(data.meta or '{}')
+    exc = meta.get('excitation', {})
+    if 'w_min' in exc:
+        return f'{exc.get("n_sines", "?")} sines in [{exc["w_min"]:g}, {exc["w_max"]:g}] rad/s'
+    return 'see probe.npz meta'
+
+
+def comparison_notes(res):
+    """Plain statements where the simulation's sign or ordering differs from the paper's."""
+    notes = []
+    for row in res['rows']:
+        paper, imp = row.get('paper'), row['improvement_pct']
+        if paper and paper.get('improvement_pct') is not None and imp is not None:
+            if np.sign(imp) != np.sign(paper['improvement_pct']):
+                notes.append(f'- **Differs from the paper** ({row["case"]}, {row["profile"]}): the simulation '
+                             f'gives {imp:+.1f} % where the paper reports {paper["improvement_pct"]:+.1f} %; '
+                             'see the time responses, F(θ) and the open-loop estimate below.')
+        if row['stable'].get('ifir_unconstrained') is True and paper and paper.get('ifir_unconstrained'):
+            notes.append(f'- **Differs from the paper** ({row["case"]}): the unconstrained iFIR stayed stable '
+                         f'here; the paper reports "{paper["ifir_unconstrained"]}".')
+        for c in ('pid', 'ifir'):
+            if row['stable'].get(c) is False:
+                notes.append(f'- {c} was unstable on {row["profile"]} (velocity-limit abort).')
+    return notes or ['Signs and orderings agree with the paper for every row above.']
+
+
+def write_figures(outcome, out_dir):
+    """All PNGs of the report; returns their file names."""
+    names = []
+    setup = outcome.setup
+    joint = setup.exp['space'] == 'joint'
+    unit = 'rad/s' if joint else 'm/s'
+    channels = None if joint else ['$v_x$ [m/s]', '$v_y$ [m/s]', '$v_z$ [m/s]']
+    for profile in [p for p in setup.exp['profiles'] if p != 'bode']:
+        runs = [r for r in outcome.runs if r.profile == profile]
+        if not runs:
+            continue
+        name = f'time_{profile}.png'
+        plots.time_response_plot(os.path.join(out_dir, name), runs[0].t, runs[0].target,
+                                 {r.controller: r.y for r in runs}, f'{setup.name}: {profile} response',
+                                 f'velocity [{unit}]', channels)
+        names.append(name)
+    bode = bode_table(outcome)
+    if bode:
+        w = np.logspace(np.log10(min(setup.exp['bode.frequencies']) / 2),
+                        np.log10(max(setup.exp['bode.frequencies']) * 2), 200)
+        model = setup.model
+        b, a = model.num, model.den
+        _, h = sps.freqs(b, a, worN=w)
+        points = {}
+        for c, entry in bode.items():
+            ok = [i for i, g in enumerate(entry['gain']) if g is not None]
+            if ok:
+                points[c] = (np.array(entry['w'])[ok], np.array([entry['gain'][i][0] for i in ok]),
+                             np.array([entry['phase'][i][0] for i in ok]))
+        plots.bode_points_plot(os.path.join(out_dir, 'bode.png'), w, h, points,
+                               f'{setup.name}: sampled closed-loop Bode points (channel 1)')
+        names.append('bode.png')
+    curves = {}
+    for c, spec in outcome.specs.items():
+        H = np.asarray(spec.H) if spec.kind == 'ifir' else np.stack(
+            [np.asarray(spec.kp) + np.asarray(spec.kd) / spec.ts, -np.asarray(spec.kd) / spec.ts])
+        theta, F = fir_hermitian(H, 4096)[:2]
+        curves[c] = (theta, np.linalg.eigvalsh(F)[:, 0] if F.ndim == 3 else F)
+    plots.passivity_plot(os.path.join(out_dir, 'passivity.png'), curves,
+                         f'{setup.name}: passivity, $\\lambda_{{min}} F(\\theta)$')
+    names.append('passivity.png')
+    ws, resp = open_loop_estimate(outcome)
+    wm = np.logspace(np.log10(ws.min() / 3), np.log10(ws.max() * 10), 200)
+    _, hm = sps.freqs(setup.model.num, setup.model.den, worN=wm)
+    plots.open_loop_plot(os.path.join(out_dir, 'open_loop.png'), ws, resp, wm, hm,
+                         f'{setup.name}: open-loop estimate from probing data (channel 1)')
+    names.append('open_loop.png')
+    return names

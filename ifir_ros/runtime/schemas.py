@@ -40,6 +40,8 @@ BRIDGE_SCHEMA = Schema('bridge', (
     Param('dq_noise_std', 'double', 0.0, 'joint velocity noise [rad/s]', min=0.0),
     Param('dq_from_position', 'bool', False, 'dq as the backward difference of the measured q'),
     Param('publish_twist', 'bool', True, 'publish the flange linear velocity (TwistStamped)'),
+    Param('realtime_priority', 'int', 0, 'realtime mode: SCHED_FIFO priority of the node process '
+          '(0: normal scheduling; needs CAP_SYS_NICE)', min=0, max=99),
 ))
 
 CONTROLLER_SCHEMA = Schema('controller', (
@@ -67,8 +69,11 @@ CONTROLLER_SCHEMA = Schema('controller', (
     Param('energy_bound', 'double', 50.0, 'passivity monitor: energy injected before falling back to '
           'hold [J]', min=1e-6),
     Param('diagnostics_period', 'double', 1.0, 'diagnostics publication period [s]', min=0.05),
-    Param('time_mode', 'string', 'realtime', "realtime: tick on the node's wall timer; lockstep: tick "
-          "on the state that completes a period (the bridge's time_mode)", choices=('realtime', 'lockstep')),
+    Param('time_mode', 'string', 'realtime', 'realtime: tick at rate_hz on the wall clock, on the first '
+          'state after each deadline; lockstep: tick on the state that completes a period (as the '
+          "bridge's time_mode)", choices=('realtime', 'lockstep')),
+    Param('realtime_priority', 'int', 0, 'realtime mode: SCHED_FIFO priority of the node process '
+          '(0: normal scheduling; needs CAP_SYS_NICE)', min=0, max=99),
 ))
 
 PROBE_SCHEMA = Schema('probe', (

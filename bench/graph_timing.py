@@ -1,0 +1,207 @@
+"""Timing of the bridge + controller process graph (prints figures, asserts nothing).
+
+Realtime run (``--duration`` s, default 60), all timing taken by the bridge on its monotonic
+clock and reported per ~1 s diagnostics window: tick period error |T - 1 ms|, controller command
+inter-arrival error |T - 5 ms| (the controller's jitter as the robot sees it), state publish ->
+command arrival latency (controller compute plus both transports); the controller's own rate and
+tick jitter; messages lost (joint-state stamps missing at this third subscriber; commands the
+controller published minus those the bridge received). Lockstep run (``--lockstep-duration`` s):
+real-time factor from the bridge's simulated time over wall time.
+Targets (issue): bridge p99 period error <= 0.5 ms, controller p99 jitter <= 1 ms, latency p99
+<= 1 ms, zero lost, lockstep >= 3x real time.
+
+    .venv/bin/python bench/graph_timing.py [--duration 60] [--lockstep-duration 10] [--priority 0]
+"""
+import argparse
+import os
+import re
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ifir_ros.core.files import ControllerSpec, save_controller
+from ifir_ros.launcher import graph_env, node_command
+
+
+def _params(tmp, time_mode, priority=0):
+    ctrl = tmp / 'pi.yaml'
+    save_controller(ctrl, ControllerSpec(kind='ifir', ts=0.005, nc=1, order=1, H=np.array([[[0.5]]]),
+                                         Gamma=np.array([[5.0]]), passivity={'certified': True}))
+    doc = {'bridge': {'ros__parameters': {'time_mode': time_mode, 'pose': 'joint_space',
+                                          'realtime_priority': priority}},
+           'controller': {'ros__parameters': {'time_mode': time_mode, 'realtime_priority': priority,
+                                              'controller_file': str(ctrl)}}}
+    path = tmp / f'{time_mode}.yaml'
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+class Listener:
+    """In-bench subscriber of states, commands and diagnostics (arrival times on time.monotonic)."""
+
+    def __init__(self, domain, states=True):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node('graph_timing', context=self.context)
+        from rclpy.experimental import EventsExecutor
+        self.executor = EventsExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.state_t, self.state_k, self.cmd_t, self.diag = [], [], [], {}
+        self.diag_hist = {'bridge': []}
+        if states:
+            self.node.create_subscription(JointState, 'franka/joint_states', self._state, qos)
+            self.node.create_subscription(Float64MultiArray, 'effort_controller/commands', self._cmd,
+                                          qos)
+        self.node.create_subscription(DiagnosticArray, 'diagnostics', self._diag, qos)
+
+    def _state(self, msg):
+        self.state_t.append(time.monotonic())
+        self.state_k.append(round((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9) * 1000))
+
+    def _cmd(self, msg):
+        self.cmd_t.append(time.monotonic())
+
+    def _diag(self, msg):
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            self.diag[status.name] = values
+            if status.name == 'bridge':
+                self.diag_hist['bridge'].append((time.monotonic(), values))
+
+    def spin_for(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self):
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.context)
+
+
+def _start(names, params, env, tmp):
+    procs = {}
+    for name in names:
+        log = open(tmp / f'{name}.log', 'w')
+        procs[name] = (subprocess.Popen(node_command(name, params), env=env, stdout=log,
+                                        stderr=subprocess.STDOUT), log)
+    return procs
+
+
+def _stop(proc):
+    proc.send_signal(2)
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def _pct(x, q):
+    return float(np.percentile(x, q)) if len(x) else float('nan')
+
+
+def _windows(hist, key):
+    """Per-window figures of the bridge diagnostics inside the measurement."""
+    return np.array([float(v[key]) for _, v in hist if key in v])
+
+
+def realtime_run(duration, tmp, domain, priority=0):
+    env = graph_env(domain)
+    params = _params(tmp, 'realtime', priority)
+    lis = Listener(domain)
+    procs = _start(['bridge', 'controller'], params, env, tmp)
+    try:
+        end = time.monotonic() + 60
+        while len(lis.cmd_t) < 400 and time.monotonic() < end:  # warm-up: 2 s of commands
+            lis.spin_for(0.1)
+        first = len(lis.diag_hist['bridge'])
+        n_state0 = len(lis.state_k)
+        lis.spin_for(duration)
+        hist = lis.diag_hist['bridge'][first + 1:]  # windows entirely inside the measurement
+        sk = np.array(lis.state_k[n_state0:])
+        ctrl_diag = dict(lis.diag.get('controller', {}))
+        _stop(procs['controller'][0])
+        lis.spin_for(2.5)  # the bridge reports its command count once more
+        bridge_diag = dict(lis.diag.get('bridge', {}))
+    finally:
+        for proc, log in procs.values():
+            if proc.poll() is None:
+                _stop(proc)
+            log.close()
+        lis.close()
+    if not hist or not bridge_diag:
+        print('realtime run failed: no bridge diagnostics')
+        return
+    text = (tmp / 'controller.log').read_text()
+    published = int(re.search(r'controller stopped: (\d+) commands published', text).group(1))
+    gaps = int((sk.max() - sk.min() + 1) - np.unique(sk).size) if sk.size else -1
+    ms = lambda x: 1e3 * x  # noqa: E731
+
+    def line(label, key, target):
+        p50, p99, mx = (_windows(hist, f'{key}_{q}') for q in ('p50', 'p99', 'max'))
+        return (f'  {label} [ms]: p50 {ms(np.median(p50)):.3f}, p99 median {ms(np.median(p99)):.3f} '
+                f'/ worst {ms(p99.max()):.3f}, max {ms(mx.max()):.3f} (target p99 <= {target})')
+    print(f'realtime run: {duration:g} s, {len(hist)} one-second windows, realtime_priority {priority}'
+          ' (figures from the bridge, per window: median over windows and the worst window)')
+    print(line('bridge |period - 1 ms|', 'period_error', 0.5))
+    print(line('controller |command period - 5 ms| at the bridge', 'command_jitter', 1))
+    print(line('state publish -> command arrival', 'latency', 1))
+    print(f"  controller's own: rate {float(ctrl_diag.get('rate_hz', 'nan')):.2f} Hz, tick jitter p99 "
+          f"{ms(float(ctrl_diag.get('jitter_p99', 'nan'))):.3f} ms (last 1000 ticks)")
+    print(f"  lost: {gaps} joint states missing at a third subscriber; commands published {published}, "
+          f"received by the bridge {bridge_diag.get('commands')} (lost "
+          f"{published - int(bridge_diag.get('commands', 0))}); dropped {bridge_diag.get('dropped')}")
+
+
+def lockstep_run(duration, tmp, domain):
+    env = graph_env(domain)
+    params = _params(tmp, 'lockstep')
+    lis = Listener(domain, states=False)  # no third 1 kHz subscriber: the graph alone
+    procs = _start(['bridge', 'controller'], params, env, tmp)
+    try:
+        end = time.monotonic() + 60
+        while (not lis.diag_hist['bridge'] or float(lis.diag_hist['bridge'][-1][1]['sim_time']) < 1.0) \
+                and time.monotonic() < end:
+            lis.spin_for(0.1)
+        first = len(lis.diag_hist['bridge'])
+        lis.spin_for(duration)
+        hist = lis.diag_hist['bridge'][first:]
+    finally:
+        for proc, log in procs.values():
+            _stop(proc)
+            log.close()
+        lis.close()
+    (w0, d0), (w1, d1) = hist[0], hist[-1]
+    rtf = (float(d1['sim_time']) - float(d0['sim_time'])) / (w1 - w0)
+    print(f'lockstep run: {w1 - w0:.1f} s wall, {float(d1["sim_time"]) - float(d0["sim_time"]):.1f} s '
+          f'simulated: real-time factor {rtf:.2f} (target >= 3)')
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--duration', type=float, default=60.0, help='realtime run [s]')
+    parser.add_argument('--lockstep-duration', type=float, default=10.0, help='lockstep run [s]')
+    parser.add_argument('--priority', type=int, default=0,
+                        help='realtime_priority (SCHED_FIFO) of bridge and controller; 0: normal')
+    args = parser.parse_args()
+    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+    domain = 1 + os.getpid() % 100
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        realtime_run(args.duration, tmp, domain, args.priority)
+        lockstep_run(args.lockstep_duration, tmp, (domain % 100) + 1)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,255 @@
+# common.py - helpers shared by the rclpy nodes: Schema -> ROS parameters, QoS profiles, main()
+"""What every ifir_ros node does the same way.
+
+* `declare_schema` declares each parameter of a core `Schema` with a ParameterDescriptor (type,
+  range, description), validates the values given in the parameter file through the Schema, and
+  refuses unknown names: a bad file stops the node with one log line naming the parameter.
+* QoS profiles of the package's topics (one place, so publishers and subscribers agree).
+* `run_node` is the ros2/demos ``main()`` idiom, plus exit code 2 for a refused configuration.
+"""
+import math
+import os
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+from ifir_ros.core.errors import IfirError, InputError
+from ifir_ros.core.params import ROS_BUILTIN
+
+__all__ = ['ConfigRefused', 'declare_schema', 'schema_callback', 'run_node', 'STATE_QOS',
+           'COMMAND_QOS', 'CLOCK_QOS', 'LATCHED_QOS', 'REFERENCE_QOS', 'DIAGNOSTICS_QOS',
+           'JOINT_NAMES', 'diagnostic_array', 'make_executor', 'set_realtime_priority',
+           'stamp_to_sec', 'sec_to_stamp', 'EXIT_CONFIG']
+
+EXIT_CONFIG = 2
+JOINT_NAMES = tuple(f'fr3_joint{i}' for i in range(1, 8))
+
+STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       history=HistoryPolicy.KEEP_LAST)
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST)
+# rclpy's own /clock subscription is best-effort depth 1 (ros.md).
+CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                       history=HistoryPolicy.KEEP_LAST)
+# Controller hand-over, probe completion and error state: a late joiner must still get the last one.
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+REFERENCE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                           history=HistoryPolicy.KEEP_LAST)
+DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                             history=HistoryPolicy.KEEP_LAST)
+
+_ROS_TYPES = {
+    'bool': ParameterType.PARAMETER_BOOL,
+    'int': ParameterType.PARAMETER_INTEGER,
+    'double': ParameterType.PARAMETER_DOUBLE,
+    'string': ParameterType.PARAMETER_STRING,
+    'double[]': ParameterType.PARAMETER_DOUBLE_ARRAY,
+    'string[]': ParameterType.PARAMETER_STRING_ARRAY,
+    'int[]': ParameterType.PARAMETER_INTEGER_ARRAY,
+}
+_PARAM_TYPES = {
+    'bool': Parameter.Type.BOOL, 'int': Parameter.Type.INTEGER, 'double': Parameter.Type.DOUBLE,
+    'string': Parameter.Type.STRING, 'double[]': Parameter.Type.DOUBLE_ARRAY,
+    'string[]': Parameter.Type.STRING_ARRAY, 'int[]': Parameter.Type.INTEGER_ARRAY,
+}
+_INT64 = 2 ** 63 - 1
+
+
+class ConfigRefused(InputError):
+    """A node refuses its configuration at start (logged with the parameter's name, exit code 2)."""
+
+
+def _descriptor(param, read_only):
+    """ParameterDescriptor of a Schema Param (ranges only for scalar numbers: ROS checks those)."""
+    text = param.description + (f' ({param.range_text()})' if param.range_text() else '')
+    desc = ParameterDescriptor(name=param.name, type=_ROS_TYPES[param.type], description=text,
+                               read_only=read_only)
+    lo = -math.inf if param.min is None else param.min
+    hi = math.inf if param.max is None else param.max
+    if param.type == 'double' and (param.min is not None or param.max is not None):
+        desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
+                                                        step=0.0)]
+    elif param.type == 'int' and (param.min is not None or param.max is not None):
+        desc.integer_range = [IntegerRange(from_value=int(max(lo, -_INT64)),
+                                           to_value=int(min(hi, _INT64)), step=1)]
+    if param.choices:
+        desc.additional_constraints = 'one of ' + ', '.join(map(str, param.choices))
+    return desc
+
+
+def declare_schema(node, schema, dynamic=()):
+    """Declare every parameter of ``schema`` on ``node`` and return the validated values.
+
+    The node must be created with ``automatically_declare_parameters_from_overrides=True`` so the
+    names given in the parameter file are visible here: any name the schema does not know (other
+    than ROS's own, e.g. ``use_sim_time``) is refused.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    schema : ifir_ros.core.params.Schema
+    dynamic : iterable of str
+        Parameters that may change at run time (the others are declared read-only).
+
+    Returns
+    -------
+    dict
+        ``{name: value}`` checked by ``schema.validate``.
+
+    Raises
+    ------
+    ConfigRefused
+        Naming the offending parameter.
+    """
+    given = {}
+    for name in node._parameters.keys():
+        if name in schema.names():
+            given[name] = node.get_parameter(name).value
+        elif not any(name == b or name.startswith(b + '.') for b in ROS_BUILTIN):
+            raise ConfigRefused(name, f'unknown parameter of node {schema.node!r}')
+    try:
+        values = schema.validate(given, allow_unknown=ROS_BUILTIN)
+    except InputError as exc:
+        raise ConfigRefused(exc.field, exc.message) from None
+    dynamic = set(dynamic)
+    for param in schema.params:
+        if node.has_parameter(param.name):
+            node.undeclare_parameter(param.name)
+        value = values[param.name]
+        if isinstance(value, (list, tuple)):
+            value = list(value)
+        if isinstance(value, list) and not value:
+            value = _PARAM_TYPES[param.type]  # an empty list has no inferable type: declare the type
+        node.declare_parameter(param.name, value, _descriptor(param, param.name not in dynamic),
+                               ignore_override=True)
+    return values
+
+
+def schema_callback(schema, apply):
+    """An on-set-parameters callback that validates through ``schema`` then calls ``apply(name, value)``.
+
+    ``apply`` may raise IfirError to refuse the change; the reason is returned to the caller.
+    """
+    def callback(params):
+        try:
+            for p in params:
+                if p.name in schema.names():
+                    value = schema.get(p.name).check(p.value)
+                    apply(p.name, value)
+        except IfirError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+    return callback
+
+
+def set_realtime_priority(node, priority):
+    """Run this process under SCHED_FIFO at ``priority`` (1-99; 0 leaves it alone).
+
+    Refused by the OS without CAP_SYS_NICE / rtprio limits: then a warning, not a failure (the
+    graph still runs, only with more jitter).
+    """
+    if priority <= 0:
+        return False
+    # Every thread of the process: the middleware's receive threads already exist and deliver
+    # the messages the node reacts to, so they need the priority as much as the main thread.
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = [0]
+    try:
+        for tid in tids:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except (PermissionError, OSError, AttributeError) as exc:
+        node.get_logger().warn(f'realtime_priority {priority} not granted ({exc}); normal scheduling')
+        return False
+    node.get_logger().info(f'running under SCHED_FIFO priority {priority}')
+    return True
+
+
+def stamp_to_sec(stamp):
+    """builtin_interfaces/Time -> float seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def sec_to_stamp(stamp, t):
+    """Fill a builtin_interfaces/Time from float seconds t >= 0 (rounded to the ns)."""
+    ns = int(round(t * 1e9))
+    stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+    return stamp
+
+
+def diagnostic_array(node, name, values, level=DiagnosticStatus.OK, message='ok'):
+    """DiagnosticArray with one status whose key/values are ``values`` (dict, stringified)."""
+    msg = DiagnosticArray()
+    msg.header.stamp = node.get_clock().now().to_msg()
+    status = DiagnosticStatus(level=level, name=name, message=message, hardware_id='fr3')
+    status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
+    msg.status = [status]
+    return msg
+
+
+def make_executor():
+    """The executor the nodes spin on: rclpy's C++ EventsExecutor when present (several times less
+    overhead per callback than the SingleThreadedExecutor, which matters at 1 kHz), else the
+    SingleThreadedExecutor."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        return SingleThreadedExecutor()
+    if os.environ.get('IFIR_EXECUTOR') == 'single':
+        return SingleThreadedExecutor()
+    return EventsExecutor()
+
+
+def run_node(factory, args=None, spin=None):
+    """The ros2/demos main(): init, build, spin, shut down; exit 2 when the configuration is refused.
+
+    Parameters
+    ----------
+    factory : callable() -> Node
+        Builds the node (may raise ConfigRefused or IfirError for a refused configuration).
+    spin : callable(node), optional
+        Custom spin loop (the bridge paces itself). Default: ``spin_once`` on `make_executor` until
+        shutdown (``rclpy.spin`` with the EventsExecutor dispatched no callbacks in this rclpy).
+    """
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        if spin is None:
+            executor = make_executor()
+            executor.add_node(node)
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+        else:
+            spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigRefused as exc:
+        _refuse(node, f'refusing parameter {exc.field}: {exc.message}')
+        code = EXIT_CONFIG
+    except IfirError as exc:
+        _refuse(node, f'refusing configuration: {exc}')
+        code = EXIT_CONFIG
+    finally:
+        if node is not None:
+            code = code or getattr(node, 'exit_code', 0)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if code:
+        sys.exit(code)
+
+
+def _refuse(node, text):
+    if node is not None:
+        node.get_logger().fatal(text)
+    else:
+        rclpy.logging.get_logger('ifir_ros').fatal(text)

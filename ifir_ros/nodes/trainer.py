@@ -1,0 +1,102 @@
+# trainer.py - the training node (rclpy adapter over ifir_ros.core.training)
+"""Trainer node ``trainer``: trains on probe data when told and hands the result to the controller.
+
+Service ``~/train`` (std_srvs/Trigger) trains on the ``data`` parameter (or the last path announced
+on ``probe/done``); with ``train_on_probe_done`` it also trains when the probe announces completion.
+A certified result is written to ``out_dir`` and its ``ifir.yaml`` text published on
+``controller/update`` (String, transient local) for the controller's bumpless hot swap. A failed or
+uncertified training publishes nothing, leaves ``out_dir`` untouched (an uncertified result goes to
+``out_dir/rejected``) and says why in the log and the service response.
+"""
+import os
+
+from rclpy.node import Node
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from ifir_ros.core.errors import IfirError, InputError
+from ifir_ros.core.files import load_probe_data
+from ifir_ros.core.trainer_config import TRAINER_SCHEMA, trainer_config
+from ifir_ros.core.training import train, write_outputs
+from ifir_ros.nodes.common import (LATCHED_QOS, ConfigRefused, declare_schema, run_node,
+                                   schema_callback)
+
+__all__ = ['TrainerNode', 'load_data', 'main']
+
+
+def load_data(path):
+    """ProbeData from a probe ``.npz`` or a probe rosbag2 directory."""
+    if os.path.isdir(path):
+        from ifir_ros.runtime.recording import read_probe_bag
+        return read_probe_bag(path)
+    return load_probe_data(path)
+
+
+class TrainerNode(Node):
+    """The trainer as a ROS node (see the module docstring)."""
+
+    def __init__(self):
+        super().__init__('trainer', automatically_declare_parameters_from_overrides=True)
+        values = declare_schema(self, TRAINER_SCHEMA, dynamic=('data',))
+        try:
+            self.config = trainer_config(values)
+        except InputError as exc:
+            raise ConfigRefused(exc.field, exc.message) from None
+        self.data_path = values['data']
+        self.pub_update = self.create_publisher(String, 'controller/update', LATCHED_QOS)
+        self.create_service(Trigger, '~/train', self.on_train)
+        self.create_subscription(String, 'probe/done', self.on_probe_done, LATCHED_QOS)
+        self.add_on_set_parameters_callback(schema_callback(TRAINER_SCHEMA, self._apply_param))
+        self.get_logger().info(f"trainer ready (order {values['order']}, ts {values['ts']:g} s)")
+
+    def _apply_param(self, name, value):
+        if name != 'data':
+            raise InputError(name, 'read-only at run time')
+        self.data_path = value
+
+    def on_train(self, request, response):
+        response.success, response.message = self.train(self.data_path)
+        return response
+
+    def on_probe_done(self, msg):
+        self.data_path = msg.data
+        if self.config['train_on_probe_done']:
+            self.train(msg.data)
+
+    def train(self, path):
+        """Train on ``path``; returns (success, message) and logs the outcome."""
+        log = self.get_logger()
+        if not path:
+            return self._refuse('no data: set the data parameter or run the probe first')
+        try:
+            data = load_data(path)
+            log.info(f'training on {path} ({data.n} samples at {data.ts:g} s)')
+            result = train(data, self.config, progress=log.info)
+        except IfirError as exc:
+            return self._refuse(f'training failed: {exc}')
+        spec = result.specs['ifir']
+        certified = bool(spec.passivity.get('certified', False))
+        out_dir = self.config['out_dir'] if certified else os.path.join(self.config['out_dir'],
+                                                                        'rejected')
+        paths = write_outputs(result, out_dir)
+        if not certified:
+            return self._refuse(f'the trained iFIR is not certified passive (written to {out_dir} '
+                                'for inspection)')
+        with open(paths['ifir'], encoding='utf-8') as f:
+            self.pub_update.publish(String(data=f.read()))
+        text = f"trained: {paths['ifir']} published on controller/update"
+        log.info(text)
+        return True, text
+
+    def _refuse(self, why):
+        text = f'{why}; keeping the current controller'
+        self.get_logger().error(text)
+        return False, text
+
+
+def main(args=None):
+    run_node(TrainerNode, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,70 @@
+"""ifir_launch: starts the graph of an experiment file, waits for readiness, stops cleanly on
+Ctrl-C, and stops everything (exit 1, naming the node) when one node dies."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from test_ros_support import unique_domain, write_params
+from ifir_ros.launcher import graph_env, nodes_in_file
+
+pytest.importorskip('rclpy')
+
+
+def launch(path, *extra):
+    return subprocess.Popen([sys.executable, '-m', 'ifir_ros.launcher', str(path), *extra],
+                            env=graph_env(unique_domain()), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+def wait_for_lines(proc, texts, timeout):
+    """Read the launcher's output until every text has been seen; returns the output so far."""
+    end = time.monotonic() + timeout
+    seen, missing = [], set(texts)
+    while missing and time.monotonic() < end:
+        line = proc.stdout.readline()
+        if not line and proc.poll() is not None:
+            break
+        seen.append(line)
+        missing = {t for t in missing if t not in line}
+    assert not missing, f'{missing} not seen:\n' + ''.join(seen)
+    return ''.join(seen)
+
+
+def test_launcher_waits_for_readiness_and_stops_on_ctrl_c(tmp_path):
+    path = write_params(tmp_path / 'exp.yaml', {
+        'bridge': {'time_mode': 'lockstep', 'pose': 'joint_space'},
+        'controller': {'mode': 'hold', 'time_mode': 'lockstep'},
+        'experiment': {'title': 'ignored by the launcher'}})
+    assert nodes_in_file(path) == ['bridge', 'controller']
+    proc = launch(path)
+    try:
+        head = wait_for_lines(proc, ['[ifir_launch] bridge ready', '[ifir_launch] controller ready'],
+                              40)
+        pids = [int(line.split('pid ')[1].rstrip(')\n')) for line in head.splitlines()
+                if 'started' in line]
+        assert len(pids) == 2
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    assert 'shutting down' in out
+    for pid in pids:  # the nodes are gone, not orphaned
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
+def test_launcher_stops_the_graph_when_a_node_dies(tmp_path):
+    path = write_params(tmp_path / 'exp.yaml', {
+        'bridge': {'time_mode': 'lockstep'},
+        'controller': {'mode': 'hold', 'rate_hz': 5000.0}})
+    proc = launch(path)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 1
+    assert 'controller died with exit code 2' in out
+    assert 'refusing parameter rate_hz' in out

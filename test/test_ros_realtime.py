@@ -1,0 +1,79 @@
+"""Bridge + controller processes in realtime: a Cartesian TwistStamped reference is tracked, and a
+state timeout (the bridge process killed) gives the safe damping torque and an error diagnostic."""
+import signal
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import TwistStamped
+from sensor_msgs.msg import JointState
+
+from test_ros_support import Graph, Recorder, ifir_spec, save_controller, write_params
+from ifir_ros.core.kinematics import jacobian
+from ifir_ros.nodes.common import DIAGNOSTICS_QOS, REFERENCE_QOS
+from ifir_ros.runtime.schemas import CONTROLLER_SCHEMA
+
+# A loaded 2-core machine can stall a process for tens of ms; the test is about the nodes, not
+# the robot's 20 ms watchdog.
+BRIDGE = {'time_mode': 'realtime', 'command_timeout': 0.5}
+
+
+def test_twist_stamped_reference_is_tracked_in_realtime(tmp_path):
+    save_controller(tmp_path / 'pi3.yaml', ifir_spec(100.0, 1000.0, nc=3))
+    params = write_params(tmp_path / 'p.yaml', {
+        'bridge': dict(BRIDGE, pose='cartesian_train', payload='none'),
+        'controller': {'space': 'cartesian', 'reference_stamped': True,
+                       'controller_file': str(tmp_path / 'pi3.yaml')}})
+    graph = Graph(tmp_path, params)
+    v_ref = np.array([0.0, 0.04, -0.03])
+    try:
+        rec = Recorder(graph)
+        pub = graph.node.create_publisher(TwistStamped, 'reference/twist', REFERENCE_QOS)
+        graph.start('bridge')
+        graph.start('controller')
+        assert graph.spin_until(lambda: len(rec.commands) > 50, 30)
+        msg = TwistStamped()
+        msg.twist.linear.y, msg.twist.linear.z = v_ref[1], v_ref[2]
+        start = rec.last_tick()
+        while rec.last_tick() < start + 1500:
+            msg.header.stamp = graph.node.get_clock().now().to_msg()
+            pub.publish(msg)
+            graph.spin_for(0.05)
+    finally:
+        graph.close()
+    late = [k for k in rec.states if k > start + 1200]
+    v = np.mean([jacobian(rec.states[k][0])[:3] @ rec.states[k][1] for k in late], axis=0)
+    assert np.linalg.norm(v - v_ref) < 0.15 * np.linalg.norm(v_ref), v
+
+
+def test_state_timeout_gives_safe_torque_and_a_diagnostic(tmp_path):
+    save_controller(tmp_path / 'pi.yaml', ifir_spec(0.5, 5.0))
+    params = write_params(tmp_path / 'p.yaml', {
+        'bridge': dict(BRIDGE, pose='joint_space'),
+        'controller': {'controller_file': str(tmp_path / 'pi.yaml'), 'diagnostics_period': 0.2}})
+    graph = Graph(tmp_path, params)
+    diags = []
+    try:
+        rec = Recorder(graph)
+        graph.node.create_subscription(DiagnosticArray, 'diagnostics',
+                                       lambda m: diags.extend(m.status), DIAGNOSTICS_QOS)
+        pub = graph.node.create_publisher(JointState, 'reference/joint_velocity', REFERENCE_QOS)
+        bridge = graph.start('bridge')
+        graph.start('controller')
+        assert graph.spin_until(lambda: len(rec.commands) > 20, 30)
+        for _ in range(20):
+            pub.publish(JointState(name=['fr3_joint7'], velocity=[0.5]))
+            graph.spin_for(0.05)
+        bridge.send_signal(signal.SIGKILL)
+        bridge.wait()
+        graph.procs.pop('bridge')[1].close()
+        n_before = len(rec.commands)
+        assert graph.spin_until(lambda: len(rec.commands) > n_before + 40, 10)
+        assert graph.spin_until(lambda: any(s.name == 'controller' and s.level == DiagnosticStatus.ERROR
+                                            for s in diags), 5)
+    finally:
+        graph.close()
+    q_last, dq_last = rec.states[rec.last_tick()][:2]
+    assert abs(dq_last[6]) > 0.1  # it was moving when the state stopped
+    kd = np.array(CONTROLLER_SCHEMA.get('posture_kd').default)
+    safe = rec.commands[-1][1]
+    assert np.allclose(safe, -kd * dq_last, rtol=1e-12, atol=1e-12)

@@ -30,7 +30,8 @@ trainer:
     reference_model: {kind: first_order, tau: 0.05}
     passivity: {enforce: true, eps: 1.0e-4, grid_M: 1000, rho0: 1000.0, rho: 0.995}
     baselines: [pid]
-    pid: {ts: 0.001}               # PID at 1 kHz on full-rate measurements, as the paper
+    pid: {ts: 0.001, fit_ts: 0.005} # runs at 1 kHz on full-rate measurements, as the paper; gains
+                                   # fitted on the same 200 Hz data as the iFIR (rate-free gains)
 
 controller:
   ros__parameters:

@@ -126,3 +126,14 @@ def test_cli_writes_files_and_reports_bad_input_in_one_line(tmp_path):
     cfg.write_text(yaml.safe_dump({'trainer': {'ros__parameters': {'order': 10}}}))
     missing = _cli('--data', str(tmp_path / 'nope.npz'), '--config', str(cfg), '--out', str(out))
     assert missing.returncode == 2 and 'data' in missing.stderr
+
+
+def test_pid_fitted_at_200_hz_runs_at_1_khz_with_the_same_gains():
+    """pid.fit_ts: the gains fitted on decimated data are written for the run rate pid.ts."""
+    data = plant_data(seconds=30.0, noise=0.01, seed=2)
+    at_200 = train(data, config(baselines=['pid'], pid={'ts': 0.005}))
+    moved = train(data, config(baselines=['pid'], pid={'ts': 0.001, 'fit_ts': 0.005}))
+    a, b = at_200.specs['pid'], moved.specs['pid']
+    assert b.ts == 0.001 and a.ts == 0.005
+    np.testing.assert_allclose([b.kp, b.ki, b.kd], [a.kp, a.ki, a.kd], rtol=1e-12)
+    assert b.training['fit_ts'] == 0.005 and b.passivity['certified']

@@ -45,6 +45,9 @@ TRAINER_SCHEMA = Schema('trainer', (
     Param('vrft.max_condition', 'double', 1e13, 'refuse data whose Gram condition number exceeds this '
           '(non-exciting input) unless ridge > 0', min=1.0),
     Param('pid.ts', 'double', 0.0, 'PID sample period [s] (0: same as ts)', min=0.0),
+    Param('pid.fit_ts', 'double', 0.0, 'period of the data the PID gains are fitted on [s] (0: pid.ts). '
+          'Kp, Ki, Kd keep their continuous-time meaning at any rate, so gains fitted at 200 Hz run '
+          'at pid.ts; fitting at 1 kHz differentiates noise five times finer', min=0.0),
     Param('pid.derivative_filter_tau', 'double', 0.0, 'PID derivative filter time constant [s]', min=0.0),
     Param('pid.passive', 'bool', True, 'constrain PID gains to be passive (>= 0 / PSD)'),
     Param('data', 'string', '', 'probe data (.npz or rosbag2 dir) the trainer node trains on'),
@@ -75,7 +78,13 @@ class TrainerConfig:
 
     @property
     def pid_ts(self):
+        """Period the PID runs at (its controller file's ts)."""
         return self.values['pid.ts'] or self.values['ts']
+
+    @property
+    def pid_fit_ts(self):
+        """Period of the data the PID gains are fitted on."""
+        return self.values['pid.fit_ts'] or self.pid_ts
 
 
 def trainer_config(values):

@@ -202,10 +202,11 @@ def _train_ifir(name, gram, config, passive, stage_times, cond, ridge, say):
 
 
 def _train_pid(data, config, model, say):
-    ts = config.pid_ts
-    prepared, times = _prepare(data, config, model, ts, say)
+    """Passive VRFT PID fitted at pid.fit_ts and written for pid.ts (the gains are rate-free)."""
+    fit_ts, ts = config.pid_fit_ts, config.pid_ts
+    prepared, times = _prepare(data, config, model, fit_ts, say)
     t0 = time.perf_counter()
-    fit = synthesize_pid(prepared.u, prepared.e, ts, segments=prepared.segments, valid=prepared.valid,
+    fit = synthesize_pid(prepared.u, prepared.e, fit_ts, segments=prepared.segments, valid=prepared.valid,
                          derivative_filter_tau=config['pid.derivative_filter_tau'],
                          passive=config['pid.passive'])
     times['solve'] = time.perf_counter() - t0
@@ -215,11 +216,12 @@ def _train_pid(data, config, model, say):
                           reference_model=config.reference_model, passivity={},
                           training={'samples': int(np.count_nonzero(prepared.valid)),
                                     'seconds': round(seconds, 4), 'solver': 'pid_vrft',
-                                    'objective': float(fit.cost),
+                                    'objective': float(fit.cost), 'fit_ts': fit_ts,
                                     'timings': {k: round(v, 5) for k, v in times.items()}})
     spec.passivity = verify_controller(spec).to_dict()
     say(f'pid: kp {np.round(fit.kp, 4).tolist()} ki {np.round(fit.ki, 4).tolist()} '
-        f'kd {np.round(fit.kd, 5).tolist()}, passive {spec.passivity["certified"]}')
+        f'kd {np.round(fit.kd, 5).tolist()} (fitted at {1 / fit_ts:g} Hz, runs at {1 / ts:g} Hz), '
+        f'passive {spec.passivity["certified"]}')
     return spec
 
 

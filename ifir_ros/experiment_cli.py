@@ -8,6 +8,8 @@ import os
 import sys
 import time
 
+import yaml
+
 from .core.errors import IfirError, InputError
 
 
@@ -17,14 +19,32 @@ def build_parser():
     p.add_argument('experiment', help="experiment name in config/ (e.g. joint_nominal), a YAML path, or 'all'")
     p.add_argument('--out', default=None, help='output directory (default results/NAME)')
     p.add_argument('--ros', action='store_true', help='run the evaluation through the ROS graph (lockstep)')
+    p.add_argument('--set', action='append', default=[], metavar='SECTION.NAME=VALUE',
+                   help='override one parameter, e.g. trainer.passivity.eps=3.0 (YAML value; repeatable)')
     p.add_argument('--quiet', action='store_true', help='no progress output')
     return p
 
 
-def run_one(name, out_dir, use_ros, say, cache=None):
+def parse_overrides(items):
+    """``section.name=value`` strings -> (section, name, value) with YAML-typed values."""
+    out = []
+    for item in items:
+        key, sep, text = item.partition('=')
+        section, dot, name = key.partition('.')
+        if not sep or not dot or not name:
+            raise InputError('--set', f'expected SECTION.NAME=VALUE, got {item!r}')
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise InputError('--set', f'{item!r}: the value is not valid YAML') from None
+        out.append((section, name, value))
+    return out
+
+
+def run_one(name, out_dir, use_ros, say, cache=None, overrides=()):
     from .experiment.report import write_report
     from .experiment.run import load_setup, run_experiment
-    setup = load_setup(name)
+    setup = load_setup(name, overrides)
     say(f'== {setup.name}: {setup.exp["title"]}')
     if use_ros:
         from .experiment.ros_runner import run_experiment_ros
@@ -40,6 +60,7 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     say = (lambda line: None) if args.quiet else (lambda line: print(f'[ifir_experiment] {line}', flush=True))
     try:
+        overrides = parse_overrides(args.set)
         if args.experiment == 'all':
             from .experiment.config import experiment_names
             from .experiment.summary import write_summary
@@ -48,13 +69,13 @@ def main(argv=None):
             names = experiment_names()
             for i, name in enumerate(names):
                 say(f'[{i + 1}/{len(names)}] {name}')
-                results.append(run_one(name, os.path.join(out, name), args.ros, say, cache))
+                results.append(run_one(name, os.path.join(out, name), args.ros, say, cache, overrides))
             path = write_summary(results, out, time.perf_counter() - t0)
             say(f'wrote {path}')
         else:
             name = args.experiment
             out = args.out or os.path.join('results', os.path.splitext(os.path.basename(name))[0])
-            run_one(name, out, args.ros, say)
+            run_one(name, out, args.ros, say, overrides=overrides)
     except InputError as exc:
         print(f'ifir_experiment: error: {exc}', file=sys.stderr)
         return 2

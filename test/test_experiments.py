@@ -73,3 +73,20 @@ def test_cartesian_mimo_short(tmp_path):
         assert row['stable'][c] is True and 0 < row['nrmse'][c] < 1.0
     assert res['passivity']['ifir']['certified'] is True
     assert res['passivity']['pid']['certified'] is True
+
+
+def test_set_overrides_reach_the_setup_and_bad_ones_are_named():
+    from ifir_ros.core.errors import InputError
+    from ifir_ros.experiment.run import load_setup
+    from ifir_ros.experiment_cli import parse_overrides
+    setup = load_setup('joint_nominal', parse_overrides(['trainer.passivity.eps=3.0', 'bridge.strip_length=0.8',
+                                                         'experiment.step.amplitude=0.5']))
+    assert setup.trainer['passivity.eps'] == 3.0 and setup.bridge['strip_length'] == 0.8
+    assert setup.exp['step.amplitude'] == 0.5 and setup.trainer['order'] == 500
+    with pytest.raises(InputError) as info:
+        load_setup('joint_nominal', parse_overrides(['trainer.passivity.rho=2']))
+    assert info.value.field == 'passivity.rho'
+    with pytest.raises(InputError) as info:
+        load_setup('joint_nominal', parse_overrides(['trainr.order=3']))
+    assert info.value.field == '--set'
+    assert main(['joint_nominal', '--set', 'nodot=3', '--quiet']) == 2

@@ -15,7 +15,7 @@ from ..core import kinematics, signals
 from ..core.errors import InputError
 from ..core.files import ControllerSpec, ProbeData, save_probe_data
 from ..core.metrics import dft_gain_phase, improvement_pct, nrmse
-from ..core.params import ROS_BUILTIN, node_section
+from ..core.params import ROS_BUILTIN, flatten, node_section
 from ..core.reference import ReferenceModel
 from ..core.trainer_config import trainer_config
 from ..core.training import train
@@ -53,10 +53,23 @@ class Setup:
         return {k: self.exp[f'{which}.{k}'] for k in ('payload', 'strip_length', 'pose')}
 
 
-def load_setup(name_or_path):
-    """Read and validate every section of an experiment YAML (bad values name their parameter)."""
+SECTIONS = ('bridge', 'probe', 'trainer', 'controller', 'experiment')
+
+
+def load_setup(name_or_path, overrides=()):
+    """Read and validate every section of an experiment YAML (bad values name their parameter).
+
+    ``overrides``: ``(section, dotted_name, value)`` triples applied before validation, as
+    ``ifir_experiment --set trainer.passivity.eps=3.0`` gives them.
+    """
     path = find_experiment(name_or_path)
     doc = load_document(path)
+    for section, name, value in overrides:
+        if section not in SECTIONS:
+            raise InputError('--set', f'unknown section {section!r}; one of {", ".join(SECTIONS)}')
+        flat = flatten(doc.get(section, {}).get('ros__parameters') or {})
+        flat.update(flatten({name: value}))
+        doc[section] = {'ros__parameters': flat}
     sections = {name: schema.validate(node_section(doc, name), allow_unknown=ROS_BUILTIN)
                 for name, schema in (('bridge', BRIDGE_SCHEMA), ('probe', PROBE_SCHEMA),
                                      ('controller', CONTROLLER_SCHEMA))}

@@ -19,14 +19,11 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- Not in rosdep's base keys on every platform; setup.py installs them from PyPI with pip. -->
-  <exec_depend>python3-osqp-pip</exec_depend>
-  <exec_depend>python3-daqp-pip</exec_depend>
-  <exec_depend>python3-mujoco-pip</exec_depend>
-  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- osqp, daqp, piqp, clarabel, mujoco and rosbags have no rosdep keys: they come from PyPI
+       (pip install osqp daqp piqp clarabel mujoco rosbags, or setup.py's install_requires). -->
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-hypothesis</test_depend>
+  <!-- hypothesis and pyvrft (tests only) come from PyPI: pip install hypothesis pyvrft==1.2 -->
 
   <export>
     <build_type>ament_python</build_type>

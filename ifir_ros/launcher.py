@@ -14,9 +14,8 @@ import subprocess
 import sys
 import time
 
-import yaml
-
 from ifir_ros.core.errors import InputError
+from ifir_ros.core.params import load_parameter_file
 
 __all__ = ['NODES', 'graph_env', 'node_command', 'nodes_in_file', 'Supervisor', 'main']
 
@@ -61,15 +60,7 @@ def node_command(name, params_file, extra_ros_args=()):
 
 def nodes_in_file(path):
     """The nodes of NODES that have a section in the parameter file, in start order."""
-    try:
-        with open(path) as f:
-            doc = yaml.safe_load(f)
-    except OSError as exc:
-        raise InputError('experiment', f'cannot read {path}: {exc.strerror}') from None
-    except yaml.YAMLError as exc:
-        raise InputError('experiment', f'{path} is not valid YAML: {exc}') from None
-    if not isinstance(doc, dict):
-        raise InputError('experiment', f'{path} is not a ROS 2 parameter file (a mapping of nodes)')
+    doc = load_parameter_file(path, field='experiment')
     keys = {str(k).strip('/').split('/')[-1] for k in doc}
     return [n for n in NODES if n in keys]
 

@@ -41,21 +41,27 @@ def time_response_plot(path, t, target, responses, title, ylabel, channel_names=
     return _finish(fig, path)
 
 
-def bode_points_plot(path, w_model, model_response, points, title):
-    """Sampled closed-loop Bode points against M_r. ``points``: {name: (w, gain, phase_rad)}."""
+def _bode_axes(title, w_model, model_response, model_label):
+    """Gain and phase axes with the reference model drawn in black."""
     fig, (ax_g, ax_p) = plt.subplots(2, 1, figsize=(6.5, 5.5), sharex=True)
-    ax_g.semilogx(w_model, 20 * np.log10(np.abs(model_response)), color=COLOURS['target'], label='$M_r$')
+    ax_g.semilogx(w_model, 20 * np.log10(np.abs(model_response)), color=COLOURS['target'], label=model_label)
     ax_p.semilogx(w_model, np.degrees(np.unwrap(np.angle(model_response))), color=COLOURS['target'])
-    for name, (w, gain, phase) in points.items():
-        ax_g.semilogx(w, 20 * np.log10(gain), 'o', color=COLOURS.get(name), label=LABELS.get(name, name))
-        ax_p.semilogx(w, np.degrees(phase), 'o', color=COLOURS.get(name))
     ax_g.set_ylabel('gain [dB]')
     ax_p.set_ylabel('phase [deg]')
     ax_p.set_xlabel('frequency [rad/s]')
     ax_g.set_title(title)
-    ax_g.legend(fontsize=8)
     for ax in (ax_g, ax_p):
         ax.grid(alpha=0.3, which='both')
+    return fig, ax_g, ax_p
+
+
+def bode_points_plot(path, w_model, model_response, points, title):
+    """Sampled closed-loop Bode points against M_r. ``points``: {name: (w, gain, phase_rad)}."""
+    fig, ax_g, ax_p = _bode_axes(title, w_model, model_response, '$M_r$')
+    for name, (w, gain, phase) in points.items():
+        ax_g.semilogx(w, 20 * np.log10(gain), 'o', color=COLOURS.get(name), label=LABELS.get(name, name))
+        ax_p.semilogx(w, np.degrees(phase), 'o', color=COLOURS.get(name))
+    ax_g.legend(fontsize=8)
     return _finish(fig, path)
 
 
@@ -76,18 +82,10 @@ def passivity_plot(path, curves, title):
 
 def open_loop_plot(path, w, response, w_model, model_response, title):
     """Open-loop estimate u -> y from probing data (points) with the reference model for scale."""
-    fig, (ax_g, ax_p) = plt.subplots(2, 1, figsize=(6.5, 5.5), sharex=True)
+    fig, ax_g, ax_p = _bode_axes(title, w_model, model_response, '$M_r$')
     response = np.asarray(response)
     ax_g.semilogx(w, 20 * np.log10(np.abs(response)), 'o-', color=COLOURS['open_loop'], ms=4,
                   label='estimated plant $P$ (probe data)')
-    ax_g.semilogx(w_model, 20 * np.log10(np.abs(model_response)), color=COLOURS['target'], label='$M_r$')
     ax_p.semilogx(w, np.degrees(np.unwrap(np.angle(response))), 'o-', color=COLOURS['open_loop'], ms=4)
-    ax_p.semilogx(w_model, np.degrees(np.unwrap(np.angle(model_response))), color=COLOURS['target'])
-    ax_g.set_ylabel('gain [dB]')
-    ax_p.set_ylabel('phase [deg]')
-    ax_p.set_xlabel('frequency [rad/s]')
-    ax_g.set_title(title)
     ax_g.legend(fontsize=8)
-    for ax in (ax_g, ax_p):
-        ax.grid(alpha=0.3, which='both')
     return _finish(fig, path)

@@ -7,6 +7,8 @@ unknown names, wrong types and out-of-range values with the parameter's name.
 from dataclasses import dataclass, field
 import math
 
+import yaml
+
 from .errors import InputError
 
 _TYPES = {
@@ -136,6 +138,20 @@ def flatten(values, prefix=''):
         else:
             flat[name] = value
     return flat
+
+
+def load_parameter_file(path, field='config'):
+    """A ROS 2 parameter YAML as a dict of node sections; bad files raise InputError(field)."""
+    try:
+        with open(path) as f:
+            document = yaml.safe_load(f)
+    except OSError as exc:
+        raise InputError(field, f'cannot read {path}: {exc.strerror}') from None
+    except yaml.YAMLError as exc:
+        raise InputError(field, f'{path} is not valid YAML: {exc}') from None
+    if not isinstance(document, dict):
+        raise InputError(field, f'{path} is not a ROS 2 parameter file (a mapping of node names)')
+    return document
 
 
 def node_section(document, node):

@@ -1,10 +1,8 @@
 """The ``trainer:`` parameter block (CONTRACTS.md) shared by ``ifir_train`` and the trainer node."""
 from dataclasses import dataclass
 
-import yaml
-
 from .errors import InputError
-from .params import Param, Schema, ROS_BUILTIN, node_section
+from .params import Param, Schema, ROS_BUILTIN, load_parameter_file, node_section
 
 TRAINER_SCHEMA = Schema('trainer', (
     Param('ts', 'double', 0.005, 'controller sample period [s]; data at another rate is resampled',
@@ -98,11 +96,4 @@ def trainer_config(values):
 
 def load_trainer_config(path):
     """Read the ``trainer`` section (or ``/**``) of a ROS 2 parameter YAML."""
-    try:
-        with open(path) as f:
-            document = yaml.safe_load(f)
-    except OSError as exc:
-        raise InputError('config', f'cannot read {path}: {exc.strerror}') from None
-    except yaml.YAMLError as exc:
-        raise InputError('config', f'{path} is not valid YAML: {exc}') from None
-    return trainer_config(node_section(document, 'trainer'))
+    return trainer_config(node_section(load_parameter_file(path), 'trainer'))

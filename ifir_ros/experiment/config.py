@@ -12,7 +12,7 @@ import sys
 import yaml
 
 from ..core.errors import InputError
-from ..core.params import Param, Schema, node_section
+from ..core.params import Param, Schema, load_parameter_file, node_section
 
 PROFILES = ('step', 'bode', 'random', 'trapezoid', 'sine')
 
@@ -91,17 +91,8 @@ def find_experiment(name_or_path):
 
 
 def load_document(path):
-    """The whole parameter YAML as a dict, with a one-line error on bad YAML."""
-    try:
-        with open(path) as f:
-            document = yaml.safe_load(f)
-    except OSError as exc:
-        raise InputError('config', f'cannot read {path}: {exc.strerror}') from None
-    except yaml.YAMLError as exc:
-        raise InputError('config', f'{path} is not valid YAML: {exc}') from None
-    if not isinstance(document, dict):
-        raise InputError('config', f'{path} must map node names to parameters')
-    return document
+    """The whole experiment YAML as a dict (one-line InputError on a bad file)."""
+    return load_parameter_file(path)
 
 
 def experiment_config(document, path):

@@ -48,4 +48,4 @@ experiment:
     trapezoid: {v_max: 0.1, t_ramp: 0.3, t_flat: 0.6, duration: 3.0}
     direction: [1.0, 1.0, 1.0]
     bode: {frequencies: [2.0, 4.0, 8.0, 12.0, 20.0, 30.0], amplitude: 0.1, periods: 3, settle: 1.0}
-    paper: {profiles: [], pid: [], ifir: [], improvement_pct: []}
+    # The paper reports this case qualitatively only (Fig. "MIMO away from the training configuration").

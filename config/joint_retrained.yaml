@@ -1,4 +1,6 @@
-# Probed and retrained on the 57 cm strip (paper Sec. V, Table I row "dynamics change (with retraining)"). One file for every node: `--ros-args --params-file config/joint_nominal.yaml`.
+# Probed and retrained on the 57 cm strip (paper Sec. V-C, Table I row "Dynamics change
+# (with retraining)").
+# One file for every node: --ros-args --params-file config/joint_retrained.yaml
 bridge:
   ros__parameters:
     time_mode: lockstep
@@ -28,7 +30,11 @@ trainer:
     ts: 0.005                      # iFIR at 200 Hz
     order: 500
     reference_model: {kind: first_order, tau: 0.05}
-    passivity: {enforce: true, eps: 1.0e-4, grid_M: 1000, rho0: 1000.0, rho: 0.995}
+    # eps is Theorem 1's margin F(theta) >= eps: a guaranteed damping Re C >= eps/2 = 1.5 Nm s/rad at
+    # every frequency (about 65 % of the VRFT PID's kp). With eps = 1e-3 the passive iFIR puts too
+    # little damping on the strip mode (measured: ifir_experiment joint_nominal --set
+    # trainer.passivity.eps=0.001 gives a step NRMSE ~0.13 against ~0.04 with eps = 3).
+    passivity: {enforce: true, eps: 3.0, grid_M: 1000, rho0: 1000.0, rho: 0.995}
     baselines: [pid]
     pid: {ts: 0.001, fit_ts: 0.005} # runs at 1 kHz on full-rate measurements, as the paper; gains
                                    # fitted on the same 200 Hz data as the iFIR (rate-free gains)
@@ -53,3 +59,9 @@ experiment:
     step: {amplitude: 1.0, t0: 0.2, duration: 2.5}
     bode: {frequencies: [1.0, 2.0, 4.0, 8.0, 12.0, 20.0, 30.0], amplitude: 1.0, periods: 3, settle: 1.0}
     paper: {profiles: [step], pid: [0.093], ifir: [0.096], improvement_pct: [-3.2]}
+    notes:
+      - "Strip: 30 x 3 mm beech (E 11.9 GPa, 720 kg/m^3), the example of fr3.md, wide face vertical; first mode 1.97 Hz (1.00 m) and 6.08 Hz (0.57 m) by Euler-Bernoulli, 10-segment hinge chain (-0.5 %)."
+      - "Strip damping ratio 1 % (beech material damping 0.5-1 %); joint 7 friction, damping and armature from fr3.md."
+      - "Measurement noise: white 0.0005 rad/s on dq (no official FR3 figure); libfranka's rate limiter on (its default)."
+      - "PID: fitted on the same 200 Hz data as the iFIR and run at 1 kHz on full-rate measurements (pid.fit_ts)."
+      - "Passive iFIR: eps = 3 (Re C >= 1.5 Nm s/rad at all frequencies), see the trainer section."

@@ -260,6 +260,9 @@ def _wait_until(executor, deadline):
     while True:
         remaining = deadline - time.monotonic()
         if remaining <= 0:
+            # Late (catching up): still take what arrived, or back-to-back catch-up ticks would
+            # starve the command callback and trip the communication-loss check.
+            executor.spin_once(timeout_sec=1e-4)
             return
         if remaining > _SLEEP_MARGIN:
             executor.spin_once(timeout_sec=remaining - _SLEEP_MARGIN)

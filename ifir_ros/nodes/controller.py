@@ -31,11 +31,11 @@ from std_msgs.msg import Float64MultiArray, String
 
 from ifir_ros.core.errors import IfirError, InputError
 from ifir_ros.core.files import load_controller
-from ifir_ros.nodes.common import (COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, REFERENCE_QOS,
-                                   STATE_QOS, ConfigRefused, declare_schema, diagnostic_array,
-                                   run_node, schema_callback, set_realtime_priority,
-                                   stamp_to_sec)
-from ifir_ros.runtime.controller import VelocityControllerRuntime
+from ifir_ros.nodes.common import (COMMAND_QOS, DIAGNOSTICS_QOS, JOINT_NAMES, LATCHED_QOS,
+                                   REFERENCE_QOS, STATE_QOS, ConfigRefused, declare_schema,
+                                   diagnostic_array, run_node, schema_callback,
+                                   set_realtime_priority, stamp_to_sec)
+from ifir_ros.runtime.controller import VelocityControllerRuntime, joint_state_by_name
 from ifir_ros.runtime.embedded import SIM_DT
 from ifir_ros.runtime.schemas import CONTROLLER_SCHEMA, controller_config
 
@@ -134,10 +134,10 @@ class ControllerNode(Node):
 
     # ----------------------------------------------------------------- state and ticks
     def on_state(self, msg):
-        if len(msg.position) != 7 or len(msg.velocity) != 7:
-            self.get_logger().error(f'joint state with {len(msg.position)} positions and '
-                                    f'{len(msg.velocity)} velocities ignored',
-                                    throttle_duration_sec=1.0)
+        try:
+            q, dq = joint_state_by_name(msg.name, msg.position, msg.velocity, JOINT_NAMES)
+        except InputError as exc:
+            self.get_logger().error(f'joint state ignored: {exc}', throttle_duration_sec=1.0)
             return
         t_sim = stamp_to_sec(msg.header.stamp)
         if self.lockstep:
@@ -147,7 +147,7 @@ class ControllerNode(Node):
             self._last_state_t = t_sim
         t = t_sim if self.lockstep else time.monotonic()
         try:
-            self.runtime.on_state(t, np.array(msg.position), np.array(msg.velocity))
+            self.runtime.on_state(t, q, dq)
         except InputError as exc:
             self.get_logger().error(f'joint state ignored: {exc}', throttle_duration_sec=1.0)
             return

@@ -16,7 +16,7 @@ import numpy as np
 from ifir_ros.core.errors import InputError, NotPassiveError
 
 __all__ = ['ControllerConfig', 'VelocityControllerRuntime', 'TaskGains', 'pose_task_torque',
-           'orientation_error', 'load_kinematics']
+           'orientation_error', 'load_kinematics', 'joint_state_by_name']
 
 SPACES = ('joint', 'cartesian')
 MODES = ('ifir', 'pid', 'hold')
@@ -38,6 +38,46 @@ def load_kinematics(kinematics=None):
     if kinematics is not None:
         return kinematics
     return importlib.import_module('ifir_ros.core.kinematics')
+
+
+def joint_state_by_name(names, position, velocity, joint_names):
+    """Positions and velocities of a JointState in ``joint_names`` order.
+
+    Parameters
+    ----------
+    names : sequence of str
+        The message's ``name`` field; empty means the values are already in ``joint_names`` order.
+        Extra names (e.g. gripper fingers) are ignored; every one of ``joint_names`` must appear.
+    position, velocity : sequence of float
+        One value per name [rad], [rad/s].
+    joint_names : sequence of str
+        The order wanted (fr3_joint1..7).
+
+    Returns
+    -------
+    q, dq : (len(joint_names),) ndarray
+
+    Raises
+    ------
+    InputError
+        ``position`` / ``velocity`` for a length that does not match, ``name`` for a missing or
+        repeated joint.
+    """
+    names = list(names)
+    n = len(names) if names else len(joint_names)
+    for field_name, values in (('position', position), ('velocity', velocity)):
+        if len(values) != n:
+            raise InputError(field_name, f'{len(values)} values for {n} joints')
+    q, dq = np.asarray(position, dtype=float), np.asarray(velocity, dtype=float)
+    if not names or names == list(joint_names):
+        return q, dq
+    if len(set(names)) != len(names):
+        raise InputError('name', f'repeated joint names {names}')
+    missing = [j for j in joint_names if j not in names]
+    if missing:
+        raise InputError('name', f'joint state misses {missing}')
+    order = [names.index(j) for j in joint_names]
+    return q[order], dq[order]
 
 
 def _vector(name, value, n, nonneg=True):
@@ -336,6 +376,9 @@ class VelocityControllerRuntime:
             raise InputError('state', f'expected 7 positions and velocities, got {q.size}, {dq.size}')
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
             raise InputError('state', 'non-finite joint state')
+        if self._t_state is not None and float(t) < self._t_state:
+            # An older sample than the one in use would make the averaged velocity go back in time.
+            raise InputError('stamp', f'state at {float(t)} s is older than the last ({self._t_state} s)')
         self._q, self._dq, self._t_state = q, dq, float(t)
         self._dq_sum += dq
         self._n_avg += 1
@@ -396,6 +439,10 @@ class VelocityControllerRuntime:
         self._set_reference(t, v * (vmax / speed) if clamped else v.copy(), clamped)
 
     def _set_reference(self, t, r, clamped):
+        if self._t_ref is not None and float(t) < self._t_ref:
+            # A late, out-of-order reference must not replace a newer one.
+            raise InputError('stamp', f'reference at {float(t)} s is older than the last '
+                             f'({self._t_ref} s)')
         self._r = r
         self._t_ref = float(t)
         self._ref_timed_out = False

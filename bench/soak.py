@@ -1,0 +1,163 @@
+"""Soak of the realtime bridge + controller graph (issue 6): prints its figures and a verdict.
+
+Runs the realtime graph for ``--duration`` s (default 600) with the joint-7 velocity reference
+changing every ``--hold`` s (random in +-0.5 rad/s, re-sent at 20 Hz). Figures: aborts seen on
+``franka/error``; lost messages (joint-state stamps missing at this third subscriber, commands the
+controller published minus those the bridge received, dropped commands); resident memory of both
+node processes after warm-up and at the end (growth target < 10 %); the graph benchmark's timing
+figures per ~1 s window (bench/graph_timing.py targets: bridge p99 period error <= 0.5 ms,
+command jitter p99 <= 1 ms, latency p99 <= 1 ms).
+
+    .venv/bin/python bench/soak.py [--duration 600] [--hold 3] [--priority 0]
+"""
+import argparse
+import os
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from graph_timing import Listener, _params, _start, _stop, _windows  # noqa: E402
+
+from ifir_ros.launcher import graph_env  # noqa: E402
+
+TARGETS_MS = {'period_error': 0.5, 'command_jitter': 1.0, 'latency': 1.0}
+MEMORY_GROWTH = 0.10
+
+
+def rss_kib(pid):
+    """Resident set size of a process [KiB] from /proc (nan when it is gone)."""
+    try:
+        text = Path(f'/proc/{pid}/status').read_text()
+    except OSError:
+        return float('nan')
+    return float(re.search(r'VmRSS:\s+(\d+)', text).group(1))
+
+
+class Driver:
+    """The listener plus a reference publisher and an error-topic subscriber."""
+
+    def __init__(self, domain):
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+        from ifir_ros.nodes.common import LATCHED_QOS, REFERENCE_QOS
+        self.lis = Listener(domain)
+        self.JointState = JointState
+        self.pub = self.lis.node.create_publisher(JointState, 'reference/joint_velocity',
+                                                  REFERENCE_QOS)
+        self.errors = []
+        self.lis.node.create_subscription(String, 'franka/error',
+                                          lambda m: self.errors.append(m.data), LATCHED_QOS)
+
+    def drive(self, seconds, hold, rng, on_change=None):
+        """Publish the reference for ``seconds``, a new random value every ``hold`` s."""
+        end = time.monotonic() + seconds
+        value, next_change = 0.0, time.monotonic()
+        while time.monotonic() < end:
+            if time.monotonic() >= next_change:
+                value, next_change = float(rng.uniform(-0.5, 0.5)), next_change + hold
+                if on_change:
+                    on_change()
+            self.pub.publish(self.JointState(name=['fr3_joint7'], velocity=[value]))
+            self.lis.spin_for(0.05)
+
+
+def soak(duration, hold, priority, tmp, domain):
+    params = _params(tmp, 'realtime', priority)
+    drv = Driver(domain)
+    lis = drv.lis
+    procs = _start(['bridge', 'controller'], params, graph_env(domain), tmp)
+    rng = np.random.default_rng(0)
+    changes = [0]
+    try:
+        end = time.monotonic() + 60
+        while len(lis.cmd_t) < 400 and time.monotonic() < end:
+            lis.spin_for(0.1)
+        drv.drive(5.0, hold, rng)  # warm-up with moving references: caches and buffers fill
+        pids = {name: proc.pid for name, (proc, _) in procs.items()}
+        mem0 = {name: rss_kib(pid) for name, pid in pids.items()}
+        first = len(lis.diag_hist['bridge'])
+        n_state0 = len(lis.state_k)
+        drv.drive(duration, hold, rng, on_change=lambda: changes.__setitem__(0, changes[0] + 1))
+        mem1 = {name: rss_kib(pid) for name, pid in pids.items()}
+        hist = lis.diag_hist['bridge'][first + 1:]
+        sk = np.array(lis.state_k[n_state0:])
+        ctrl_diag = dict(lis.diag.get('controller', {}))
+        _stop(procs['controller'][0])
+        lis.spin_for(2.5)  # the bridge reports its command count once more
+        bridge_diag = dict(lis.diag.get('bridge', {}))
+        # The controller's stop is a communication loss for the bridge; only earlier errors count.
+        errors = [e for e in drv.errors if e]
+    finally:
+        for proc, log in procs.values():
+            if proc.poll() is None:
+                _stop(proc)
+            log.close()
+        lis.close()
+    published = int(re.search(r'controller stopped: (\d+) commands published',
+                              (tmp / 'controller.log').read_text()).group(1))
+    return report(duration, changes[0], hist, sk, ctrl_diag, bridge_diag, errors, published, mem0,
+                  mem1)
+
+
+def report(duration, changes, hist, sk, ctrl_diag, bridge_diag, errors, published, mem0, mem1):
+    """Print the figures; return True when every target is met."""
+    ok = {}
+    print(f'soak: {duration:g} s realtime, {changes} reference changes, {len(hist)} one-second '
+          'windows')
+    # The last communication loss comes from stopping the controller after the measurement.
+    aborts = errors[:-1] if errors and errors[-1] == 'communication_constraints_violation' else errors
+    ok['no abort'] = not aborts and bridge_diag.get('error') in ('None', None,
+                                                                 'communication_constraints_violation')
+    print(f'  aborts during the run: {aborts or "none"}')
+    gaps = int((sk.max() - sk.min() + 1) - np.unique(sk).size) if sk.size else -1
+    received = int(bridge_diag.get('commands', 0))
+    dropped = bridge_diag.get('dropped')
+    ok['no lost messages'] = gaps == 0 and published == received and "'wrong_length': 0" in str(
+        dropped) and "'non_finite': 0" in str(dropped)
+    print(f'  lost: {gaps} joint states missing at a third subscriber ({sk.size} received); commands '
+          f'published {published}, received by the bridge {received} (lost {published - received});'
+          f' dropped {dropped}')
+    growth = []
+    for name in mem0:
+        g = (mem1[name] - mem0[name]) / mem0[name]
+        growth.append(g)
+        print(f'  memory {name}: {mem0[name] / 1024:.1f} MiB -> {mem1[name] / 1024:.1f} MiB '
+              f'({100 * g:+.2f} %, target < {100 * MEMORY_GROWTH:g} %)')
+    ok['memory growth < 10 %'] = all(np.isfinite(growth)) and max(growth) < MEMORY_GROWTH
+    for key, target in TARGETS_MS.items():
+        p99 = 1e3 * _windows(hist, f'{key}_p99')
+        mx = 1e3 * _windows(hist, f'{key}_max')
+        med = float(np.median(p99)) if p99.size else float('nan')
+        print(f'  {key} [ms]: p99 median over windows {med:.3f}, worst window {p99.max():.3f}, '
+              f'max {mx.max():.3f} (target p99 <= {target}; {int(np.sum(p99 > target))} windows over)')
+        ok[f'{key} p99'] = med <= target
+    print(f"  controller's own: rate {float(ctrl_diag.get('rate_hz', 'nan')):.2f} Hz, tick jitter p99 "
+          f"{1e3 * float(ctrl_diag.get('jitter_p99', 'nan')):.3f} ms, faults "
+          f"{ctrl_diag.get('faults') or 'none'}")
+    for name, passed in ok.items():
+        print(f'  {"PASS" if passed else "FAIL"}: {name}')
+    return all(ok.values())
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--duration', type=float, default=600.0, help='measured run [s]')
+    parser.add_argument('--hold', type=float, default=3.0, help='seconds between reference changes')
+    parser.add_argument('--priority', type=int, default=0,
+                        help='realtime_priority (SCHED_FIFO) of bridge and controller; 0: normal')
+    args = parser.parse_args()
+    if args.duration <= 0 or args.hold <= 0:
+        parser.error('--duration and --hold must be > 0')
+    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+    with tempfile.TemporaryDirectory() as d:
+        passed = soak(args.duration, args.hold, args.priority, Path(d), 1 + os.getpid() % 100)
+    sys.exit(0 if passed else 1)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,311 @@
+"""Faults (issue 6): each ends in a safe torque and a diagnostic, never a crash loop.
+
+In-process cases drive the runtime objects against the real simulator; the process cases
+(bridge paused, controller killed -9 and restarted, probe and trainer killed -9 mid-work) run real
+rclpy processes in a private ROS domain (helpers of test_ros_support).
+"""
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from ifir_ros.core.errors import NotPassiveError
+from ifir_ros.core.files import ControllerSpec, load_controller, load_probe_data, save_controller
+from ifir_ros.core.kinematics import DQ_MAX
+from ifir_ros.runtime.bridge import COMM_LOSS, BridgeCore
+from ifir_ros.runtime.controller import ControllerConfig, VelocityControllerRuntime
+from ifir_ros.runtime.embedded import run_closed_loop
+from ifir_ros.runtime.schemas import CONTROLLER_SCHEMA
+from sim_bridge import Fr3Sim
+
+RATE_LIMIT = 1.0  # [Nm] per 1 ms tick, libfranka's torque rate limit
+
+
+def _ifir(kp, ki=0.0, extra=(), certified=True):
+    H = np.array([[[kp]]] + [[[h]] for h in extra])
+    return ControllerSpec(kind='ifir', ts=0.005, nc=1, order=len(H), H=H, Gamma=np.array([[ki]]),
+                          passivity={'certified': certified})
+
+
+def _runtime(spec, **kw):
+    rt = VelocityControllerRuntime(ControllerConfig(**kw))
+    rt.load(spec)
+    return rt
+
+
+class _Tap:
+    """Fr3Sim wrapper that records the torque each step is given (None: hold)."""
+
+    def __init__(self, sim):
+        self.sim, self.given = sim, []
+
+    def __getattr__(self, name):
+        return getattr(self.sim, name)
+
+    def step(self, tau):
+        self.given.append(None if tau is None else np.array(tau))
+        return self.sim.step(tau)
+
+
+# -- commands stop: hold up to the timeout, then communication loss and brake ---------------------------
+def test_lost_commands_are_held_20_ms_then_abort_and_brake():
+    tap = _Tap(Fr3Sim(payload='none', pose='joint_space'))
+    core = BridgeCore(tap, 'realtime', command_timeout=0.020)
+    cmd = np.r_[np.zeros(6), 0.8]
+    core.on_command(cmd)
+    for _ in range(20):
+        core.tick()
+        assert core.error is None
+    assert all(np.array_equal(g, cmd) for g in tap.given)  # the last command held for 20 ticks
+    moving = core.state.dq[6]
+    assert moving > 0.01
+    core.tick()
+    assert core.error == COMM_LOSS and tap.sim.error == COMM_LOSS
+    q_braked = core.state.q.copy()
+    for _ in range(50):
+        s = core.tick()
+    np.testing.assert_allclose(s.q, q_braked, atol=1e-9)  # brakes: the arm does not move
+    np.testing.assert_array_equal(tap.given[-1], np.zeros(7))
+    core.recover()
+    assert core.error is None
+    core.on_command(cmd)
+    for _ in range(10):
+        s = core.tick()
+    assert core.error is None and s.dq[6] > 0.0
+
+
+# -- a limit is hit by a non-passive controller: abort, brake, recovery --------------------------------
+def test_non_passive_controller_hits_the_velocity_limit_aborts_brakes_and_recovers():
+    sim = Fr3Sim(payload='none', pose='joint_space')
+    # H_0 < 0 is positive velocity feedback: anti-passive, it speeds the joint up until the limit.
+    bad = _runtime(_ifir(-2.0), allow_non_passive=True, energy_bound=1e9)
+    log = run_closed_loop(sim, bad, lambda t: np.array([0.5]), 10.0)
+    assert log.error == 'joint_velocity_violation', log.error
+    assert np.max(np.abs(log.dq[:log.n, 6])) > 0.9 * DQ_MAX[6]
+    q_braked = sim.step(np.zeros(7)).q.copy()
+    for _ in range(20):
+        s = sim.step(np.full(7, 5.0))  # commands are refused while braked
+    np.testing.assert_allclose(s.q, q_braked, atol=1e-9)
+    assert sim.error == 'joint_velocity_violation'
+    sim.recover()
+    assert sim.error is None
+    good = _runtime(_ifir(0.5, 5.0))
+    log = run_closed_loop(sim, good, lambda t: np.array([0.5]), 1.5)
+    assert log.error is None
+    assert abs(np.mean(log.dq[log.n - 200:log.n, 6]) - 0.5) < 0.05  # operation restored
+
+
+# -- a retrain gives an uncertified controller: the running one stays -----------------------------------
+def test_uncertified_retrain_is_refused_and_the_running_controller_is_untouched():
+    a, b = _runtime(_ifir(0.5, 5.0)), _runtime(_ifir(0.5, 5.0))
+    rng = np.random.default_rng(0)
+    for k in range(200):
+        t = k * 0.005
+        dq = np.r_[np.zeros(6), 0.3 * np.sin(0.1 * k)] + 1e-3 * rng.normal(size=7)
+        taus = []
+        for rt in (a, b):
+            rt.on_state(t, np.zeros(7), dq)
+            rt.on_joint_reference(t, ['fr3_joint7'], [0.4])
+            taus.append(rt.tick(t))
+        if k == 100:  # the trainer's new controller: H_0 < 0, forged as certified
+            with pytest.raises(NotPassiveError):
+                b.swap(_ifir(-1.0, 5.0, certified=True))
+        np.testing.assert_array_equal(taus[0], taus[1])
+    assert b.spec.H[0, 0, 0] == 0.5 and b.counts['rejected_loads'] == 1 and b.counts['swaps'] == 0
+
+
+# -- a hot swap during fast motion keeps the torque rate within the limit -------------------------------
+def _swap_run(bumpless):
+    sim = Fr3Sim(payload='none', pose='joint_space', abort_discontinuity=True)
+    rt = _runtime(_ifir(0.3, 10.0))
+    new = _ifir(0.6, 1.0, extra=(0.2,))
+    # Fast: above 80 % of the velocity limit at the swap (t = 0.75 s).
+    ref = lambda t: np.array([0.7 * DQ_MAX[6] * np.sin(2 * np.pi * t)])  # noqa: E731
+    first = run_closed_loop(sim, rt, ref, 0.75)
+    if bumpless:
+        rt.swap(new)
+    else:
+        rt.load(new)  # a fresh controller: its integral starts from zero
+    second = run_closed_loop(sim, rt, ref, 0.5)
+    tau = np.r_[first.tau_cmd[:first.n, 6], second.tau_cmd[:second.n, 6]]
+    return tau, first, second
+
+
+def test_hot_swap_in_fast_motion_keeps_the_torque_rate_within_the_limit():
+    tau, first, second = _swap_run(bumpless=True)
+    assert first.error is None and second.error is None
+    assert abs(first.dq[first.n - 1, 6]) > 0.8 * DQ_MAX[6]
+    rate = np.abs(np.diff(tau))  # per 1 ms tick, command as the bridge holds it
+    assert rate.max() <= RATE_LIMIT, rate.max()
+    jump_at_swap = abs(tau[first.n] - tau[first.n - 1])
+    # The same swap done as a fresh load is a step the limit check must catch.
+    tau_cold, _, _ = _swap_run(bumpless=False)
+    cold_jump = abs(tau_cold[first.n] - tau_cold[first.n - 1])
+    assert cold_jump > RATE_LIMIT > 3 * jump_at_swap, (cold_jump, jump_at_swap)
+
+
+# -- the runtime passivity monitor ----------------------------------------------------------------------
+def test_energy_monitor_trips_at_the_closed_form_tick_and_says_so():
+    k, bound, ts = 2.0, 0.1, 0.005
+    rt = _runtime(_ifir(-k), allow_non_passive=True, energy_bound=bound)
+    # e = r - y = 1 at rest, u = -k: each tick adds u e ts = -k ts to the energy.
+    trip = int(np.floor(bound / (k * ts))) + 1
+    for n in range(1, trip + 5):
+        t = n * ts
+        rt.on_state(t, np.zeros(7), np.zeros(7))
+        rt.on_joint_reference(t, None, [1.0])
+        tau = rt.tick(t)
+        assert rt.mode == ('ifir' if n < trip else 'hold'), n
+    assert np.isclose(rt.energy, -trip * k * ts)
+    d = rt.diagnostics()
+    assert d['mode'] == 'hold' and d['faults'][-1].startswith('energy_bound')
+    np.testing.assert_array_equal(tau, np.zeros(7))  # hold at the held pose, at rest
+
+
+# -- processes ------------------------------------------------------------------------------------------
+ros = pytest.importorskip('test_ros_support')
+
+
+def _joint_ref_pub(graph):
+    from sensor_msgs.msg import JointState
+    from ifir_ros.nodes.common import REFERENCE_QOS
+    pub = graph.node.create_publisher(JointState, 'reference/joint_velocity', REFERENCE_QOS)
+    return lambda v: pub.publish(JointState(name=['fr3_joint7'], velocity=[v]))
+
+
+def _spin_publishing(graph, send, v, seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        send(v)
+        graph.spin_for(0.05)
+
+
+def test_bridge_paused_then_controller_killed_and_restarted(tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+    from ifir_ros.nodes.common import DIAGNOSTICS_QOS, LATCHED_QOS
+    save_controller(tmp_path / 'pi.yaml', _ifir(0.5, 5.0))
+    params = ros.write_params(tmp_path / 'p.yaml', {
+        'bridge': {'time_mode': 'realtime', 'pose': 'joint_space', 'payload': 'none'},
+        'controller': {'controller_file': str(tmp_path / 'pi.yaml'), 'diagnostics_period': 0.1}})
+    graph = ros.Graph(tmp_path, params)
+    diags, errors = [], []
+    try:
+        rec = ros.Recorder(graph)
+        graph.node.create_subscription(DiagnosticArray, 'diagnostics',
+                                       lambda m: diags.extend(s for s in m.status
+                                                              if s.name == 'controller'),
+                                       DIAGNOSTICS_QOS)
+        graph.node.create_subscription(String, 'franka/error', lambda m: errors.append(m.data),
+                                       LATCHED_QOS)
+        send = _joint_ref_pub(graph)
+        bridge = graph.start('bridge')
+        graph.start('controller')
+        assert graph.spin_until(lambda: len(rec.commands) > 50, 40)
+        _spin_publishing(graph, send, 0.4, 1.0)
+        # 1. bridge paused: the controller's timer keeps the rate and commands the safe torque.
+        bridge.send_signal(signal.SIGSTOP)
+        n0 = len(rec.commands)
+        t_stop = time.monotonic()
+        _spin_publishing(graph, send, 0.4, 0.4)
+        dq_last = rec.states[rec.last_tick()][1]  # the last state sent before the pause
+        during = [c for t, c in rec.commands[n0:] if t > t_stop + 0.03]
+        assert len(during) > 30
+        kd = np.array(CONTROLLER_SCHEMA.get('posture_kd').default)
+        np.testing.assert_allclose(during[-1], -kd * dq_last, rtol=1e-12, atol=1e-12)
+        assert any(s.level == DiagnosticStatus.ERROR for s in diags)
+        bridge.send_signal(signal.SIGCONT)
+        n_diag = len(diags)
+        _spin_publishing(graph, send, 0.4, 1.5)
+        assert diags[-1].level == DiagnosticStatus.OK and len(diags) > n_diag
+        assert errors[-1] == ''  # resumed cleanly: no abort
+        assert abs(rec.states[rec.last_tick()][1][6] - 0.4) < 0.1
+        # 2. controller killed: the bridge holds, then aborts with communication loss and brakes.
+        graph.procs['controller'][0].send_signal(signal.SIGKILL)
+        graph.procs['controller'][0].wait()
+        graph.procs.pop('controller')[1].close()
+        assert graph.spin_until(lambda: errors and errors[-1] == COMM_LOSS, 5)
+        graph.spin_for(0.3)
+        assert abs(rec.states[rec.last_tick()][1][6]) < 1e-9  # braked
+        # 3. restarted: commands flow again; ~/recover restores operation.
+        n1 = len(rec.commands)
+        graph.start('controller')
+        assert graph.spin_until(lambda: len(rec.commands) > n1 + 50, 40)
+        client = graph.node.create_client(Trigger, 'bridge/recover')
+        assert client.wait_for_service(timeout_sec=5)
+        future = client.call_async(Trigger.Request())
+        assert graph.spin_until(future.done, 5) and future.result().success
+        _spin_publishing(graph, send, 0.4, 2.0)
+        assert errors[-1] == ''
+        assert abs(rec.states[rec.last_tick()][1][6] - 0.4) < 0.1
+    finally:
+        graph.close()
+
+
+def test_probe_killed_mid_record_leaves_readable_bag_and_npz(tmp_path):
+    from ifir_ros.runtime.recording import read_probe_bag
+    out = tmp_path / 'probe_out'
+    params = ros.write_params(tmp_path / 'p.yaml', {
+        'bridge': {'time_mode': 'realtime', 'pose': 'joint_space', 'payload': 'none'},
+        'probe': {'duration': 20.0, 'out_dir': str(out)}})
+    graph = ros.Graph(tmp_path, params)
+    try:
+        rec = ros.Recorder(graph)
+        graph.start('bridge')
+        probe = graph.start('probe')
+        assert graph.spin_until(lambda: len(rec.commands) > 0, 40)
+        t_first = time.monotonic()
+        # The probe's own count: it logs every 10 % (2 s of samples); kill right after the second.
+        assert graph.spin_until(lambda: '(4.0 s recorded)' in graph.log('probe'), 30)
+        probe.send_signal(signal.SIGKILL)
+        probe.wait()
+        graph.procs.pop('probe')[1].close()
+        t_kill = time.monotonic()
+    finally:
+        graph.close()
+    had = 4000  # samples the probe had recorded when killed (at least)
+    bag = read_probe_bag(out)
+    npz = load_probe_data(out / 'probe.npz')
+    # Lost <= 1 s; and no more than the realtime bridge (paced to the wall clock, never faster) can
+    # have produced between the probe's first command and the kill.
+    assert had - 1000 <= bag.n <= (t_kill - t_first) * 1000 + 1000, (bag.n, t_kill - t_first)
+    assert npz.n >= had - 1000 and npz.ts == bag.ts == 0.001
+    np.testing.assert_array_equal(npz.u[:min(npz.n, bag.n)], bag.u[:min(npz.n, bag.n)])
+
+
+def test_trainer_killed_mid_solve_leaves_the_previous_controller_intact(tmp_path):
+    from test_training import plant_data
+    from ifir_ros.core.files import save_probe_data
+    data = tmp_path / 'probe.npz'
+    save_probe_data(data, plant_data(seconds=60.0))
+    cfg = tmp_path / 'exp.yaml'
+    cfg.write_text(yaml.safe_dump({'trainer': {'ros__parameters': {
+        'order': 400, 'baselines': ['pid', 'ifir_unconstrained']}}}))
+    out = tmp_path / 'out'
+    out.mkdir()
+    save_controller(out / 'ifir.yaml', _ifir(0.5, 5.0))
+    before = (out / 'ifir.yaml').read_bytes()
+    proc = subprocess.Popen([sys.executable, '-u', '-m', 'ifir_ros.train_cli', '--data', str(data),
+                             '--config', str(cfg), '--out', str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        for line in proc.stdout:
+            if 'solving' in line:
+                break
+        time.sleep(0.2)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert (out / 'ifir.yaml').read_bytes() == before
+    for path in out.glob('*.yaml'):
+        load_controller(path)  # whatever is there is whole (atomic writes)
+    assert not list(out.glob('*.tmp'))

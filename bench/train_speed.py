@@ -1,14 +1,18 @@
 """Training speed benchmark: synthetic flexible plant -> VRFT -> Gram -> passive iFIR -> certificate.
 
-Run:  OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/train_speed.py [--skip-osqp]
+Run:  .venv/bin/python bench/train_speed.py [--skip-osqp] [--osqp-limit SECONDS]
 
+Uses the real pipeline: ``vrft.resample`` (mean), ``vrft.virtual_error`` with
+``ReferenceModel.first_order(0.05)``, ``gram.ifir_gram``, ``synthesis.synthesize_ifir``.
 Plant (own LTI model, torque -> velocity, collocated so passive): rigid inertia J with viscous
-damping plus two lightly damped modes, G(s) = 1/(J s + c) + sum_i r_i s / (s^2 + 2 z_i w_i s + w_i^2),
-simulated at 1 kHz under a multisine torque with a weak velocity feedback (keeps the drift
-bounded, like the PD probe), with velocity measurement noise. Figures are printed, nothing asserted.
+damping plus two lightly damped modes, simulated at 1 kHz under a multisine torque with a weak
+velocity feedback (keeps the drift bounded, like the PD probe), with velocity noise.
+The BLAS thread comparison re-runs the SISO synthesis in subprocesses with
+OPENBLAS_NUM_THREADS = 1 and 2. Figures are printed, nothing asserted.
 """
 import argparse
 import os
+import subprocess
 import sys
 import time
 
@@ -18,10 +22,13 @@ import numpy as np                                          # noqa: E402
 import scipy.signal as sig                                  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
-from ifir_ros.core import gram as gram_mod                  # noqa: E402
+from ifir_ros.core import gram as gram_mod, vrft            # noqa: E402
+from ifir_ros.core.reference import ReferenceModel          # noqa: E402
 from ifir_ros.core.synthesis import SynthesisOptions, synthesize_ifir   # noqa: E402
 
 FS = 1000.0
+TS = 0.005
+TAU = 0.05
 
 
 def plant_ss(J=0.08, c=0.05, modes=((2.0, 0.02, 4.0), (12.0, 0.01, 2.0))):
@@ -44,14 +51,13 @@ def simulate(nc, seconds, seed=0, noise=1e-3, kv=0.5):
     Ad, Bd, Cd, _, _ = sig.cont2discrete((A, B, C, np.zeros((1, 1))), 1 / FS, method='zoh')
     t = np.arange(int(seconds * FS)) / FS
     u_all, y_all = [], []
-    for ch in range(nc):
+    for _ in range(nc):
         w = np.zeros_like(t)
         for f in np.geomspace(0.2, 30.0, 40):
             w += np.cos(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
         w *= 0.5 / np.sqrt(40)
         # Closed loop u = w - kv y (y strictly proper: D = 0), simulated as one LTI system.
-        Acl = Ad - kv * Bd @ Cd
-        sysd = (Acl, Bd, np.vstack([Cd, -kv * Cd]), np.array([[0.0], [1.0]]), 1 / FS)
+        sysd = (Ad - kv * Bd @ Cd, Bd, np.vstack([Cd, -kv * Cd]), np.array([[0.0], [1.0]]), 1 / FS)
         _, out, _ = sig.dlsim(sysd, w)
         u_all.append(out[:, 1])
         y_all.append(out[:, 0] + noise * rng.standard_normal(len(t)))
@@ -61,105 +67,137 @@ def simulate(nc, seconds, seed=0, noise=1e-3, kv=0.5):
     return u, y
 
 
-def resample_mean(u, y, D):
-    """DESIGN.md `mean`: y_s[n] = mean(y[nD-D+1..nD]), u_s[n] = mean(u[nD..nD+D-1])."""
-    n = (len(u) - D) // D
-    idx = np.arange(1, n) * D
-    ys = np.stack([y[idx - j] for j in range(D)]).mean(axis=0)
-    us = np.stack([u[idx + j] for j in range(D)]).mean(axis=0)
-    return us, ys
-
-
-def virtual_error(y, ts, tau=0.05):
-    """Exact inverse of the ZOH first-order model: r[k] = (y[k+1] - a y[k]) / (1 - a); e = r - y."""
-    a = np.exp(-ts / tau)
-    r = (y[1:] - a * y[:-1]) / (1 - a)
-    return r - y[:-1]
-
-
-def gram_of(e, u, m, ts):
-    """The fast ifir_gram when another engineer has added it, else the dense reference."""
-    fast = getattr(gram_mod, 'ifir_gram', None)
-    if fast is not None:
-        return fast(e, u, m, ts), 'ifir_gram'
-    return gram_mod.dense_gram(e, u, m, ts), 'dense_gram (ifir_gram not present)'
-
-
-def pipeline(nc, seconds, m, ts, options, seed=0):
-    """Run all stages; return (timings dict, result, extras)."""
-    D = int(round(ts * FS))
+def prepare(nc, seconds, m, seed=0):
+    """Resample, virtual error, Gram by the package's own functions; (stage seconds, data)."""
     u, y = simulate(nc, seconds, seed)
+    model = ReferenceModel.first_order(TAU, nc=nc)
     t = {}
     t0 = time.perf_counter()
-    us, ys = resample_mean(u, y, D)
+    us, ys = vrft.resample(u, y, int(round(TS * FS)), method='mean')
     t['resample'] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    e = virtual_error(ys, ts)
-    us = us[:-1]
+    e, valid = vrft.virtual_error(ys, model, TS)
     t['virtual_error'] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    g, gname = gram_of(e, us, m, ts)
+    g = gram_mod.ifir_gram(e, us, m, TS, valid=valid)
     t['gram'] = time.perf_counter() - t0
+    return t, dict(e=e, u=us, y=ys, valid=valid, gram=g, model=model)
+
+
+def run(label, t_prep, g, options):
     res = synthesize_ifir(g, options)
+    t = dict(t_prep)
     t['solve'] = res.timings['solve'] + res.timings['cuts']
     t['certificate'] = res.timings['certificate']
     t['total'] = sum(t.values())
-    return t, res, dict(e=e, u=us, gram=g, gram_name=gname)
-
-
-def show(label, t, res):
     c = res.certificate
     print(f'{label}: total {t["total"]:.3f} s | ' + ', '.join(f'{k} {v:.4f}' for k, v in t.items() if k != 'total'))
-    print(f'    status {res.status}, rounds {res.rounds}, rows {res.n_constraints}, cost {res.objective:.6g}, '
-          f'min_eig_F {c.min_eig_F:.3g}, bound {c.bound:.3g} (grid {c.grid}), solver {res.solver}')
+    print(f'    status {res.status}, rounds {res.rounds}, rows {res.n_constraints}, cost {res.objective:.8g}, '
+          f'min_eig_F {c.min_eig_F:.3g}, bound {c.bound:.3g} (grid {c.grid}), solver {res.solver}, '
+          f'N {g.n}')
+    return t, res
 
 
-def dense_lstsq_seconds(e, u, m, ts):
+def dense_lstsq_seconds(ex, m):
     t0 = time.perf_counter()
-    phi, rows = gram_mod.regressor_rows(e, m, ts)
-    np.linalg.lstsq(phi, u[rows], rcond=None)
+    phi, rows = gram_mod.regressor_rows(ex['e'], m, TS, valid=ex['valid'])
+    np.linalg.lstsq(phi, ex['u'][rows], rcond=None)
     return time.perf_counter() - t0
+
+
+def pyvrft_seconds(ex, m, n):
+    """pyvrft 1.2 vrft.design on the same unconstrained SISO iFIR basis, first n samples."""
+    try:
+        import vrft as pyvrft
+    except ImportError:
+        return None, 'pyvrft not installed'
+    bm, am = ex['model'].discretize(TS)
+    td = sig.dlti(np.trim_zeros(bm, 'f'), am, dt=TS)
+    basis = [[sig.dlti([1.0], [1.0] + [0.0] * k, dt=TS)] for k in range(m)]
+    basis.append([sig.dlti([TS, 0.0], [1.0, -1.0], dt=TS)])
+    ident = sig.dlti([1.0], [1.0], dt=TS)
+    u, y = ex['u'][:n], ex['y'][:n]
+    t0 = time.perf_counter()
+    pyvrft.design(u, y, y, td, basis, ident)
+    return time.perf_counter() - t0, ''
+
+
+def osqp_line(g, ref, limit, label):
+    r2 = synthesize_ifir(g, SynthesisOptions(solver='osqp', method='primal', tol=1e-6, time_limit=limit,
+                                             max_rounds=8))
+    s2 = r2.timings['solve'] + r2.timings['cuts']
+    print(f'  (c) {label} osqp/primal eps 1e-6 (time_limit {limit:g} s per QP, 8 rounds): solve {s2:.2f} s '
+          f'= {s2 / max(ref.timings["solve"] + ref.timings["cuts"], 1e-9):.1f}x ours, status {r2.status}, '
+          f'cost rel diff {(r2.objective - ref.objective) / ref.objective:+.2e}, '
+          f'min_eig_F {r2.certificate.min_eig_F:.3g}')
+
+
+def thread_child():
+    """Subprocess body: SISO synthesis seconds under the given BLAS thread count."""
+    _, ex = prepare(1, 180.0, 500)
+    times = []
+    for _ in range(2):
+        r = synthesize_ifir(ex['gram'])
+        times.append(r.timings['solve'] + r.timings['cuts'])
+    print(f'{min(times):.4f}')
+
+
+def threads_compare():
+    out = {}
+    for n in (1, 2):
+        env = dict(os.environ, OPENBLAS_NUM_THREADS=str(n), OMP_NUM_THREADS=str(n))
+        p = subprocess.run([sys.executable, os.path.abspath(__file__), '--thread-child'], env=env,
+                           capture_output=True, text=True, timeout=600)
+        out[n] = p.stdout.strip().splitlines()[-1] if p.returncode == 0 else f'failed: {p.stderr[-200:]}'
+    print(f'  BLAS threads (SISO solve, best of 2): 1 thread {out[1]} s, 2 threads {out[2]} s')
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument('--skip-osqp', action='store_true')
+    ap.add_argument('--osqp-limit', type=float, default=5.0)
+    ap.add_argument('--thread-child', action='store_true', help=argparse.SUPPRESS)
     args = ap.parse_args()
-    ts = 0.005
+    if args.thread_child:
+        thread_child()
+        return
     print('== SISO m=500, N=36000 at 200 Hz (180 s of 1 kHz data)')
-    opts = SynthesisOptions()
-    t, res, ex = pipeline(1, 180.0, 500, ts, opts)
-    show('passive daqp/primal (default)', t, res)
-    print(f'    gram by {ex["gram_name"]}')
+    tp, ex = prepare(1, 180.0, 500)
     g = ex['gram']
-    for method in ('dual',):
-        r2 = synthesize_ifir(g, SynthesisOptions(method=method))
-        print(f'  daqp/{method}: solve {r2.timings["solve"] + r2.timings["cuts"]:.3f} s, status {r2.status}, '
-              f'cost {r2.objective:.6g} (rel diff {abs(r2.objective - res.objective) / res.objective:.2e})')
-    for solver in ('piqp', 'clarabel'):
-        r2 = synthesize_ifir(g, SynthesisOptions(solver=solver))
-        print(f'  {solver}/primal: solve {r2.timings["solve"] + r2.timings["cuts"]:.3f} s, status {r2.status}, '
-              f'cost rel diff {abs(r2.objective - res.objective) / res.objective:.2e}')
+    t, res = run('passive (default: exchange through the dual, daqp)', tp, g, SynthesisOptions())
+    rp = synthesize_ifir(g, SynthesisOptions(method='primal'))
+    sp_ = rp.timings['solve'] + rp.timings['cuts']
+    print(f'  daqp/primal: solve {sp_:.3f} s, status {rp.status}, cost rel diff '
+          f'{(rp.objective - res.objective) / res.objective:+.2e}')
     ru = synthesize_ifir(g, SynthesisOptions(enforce_passivity=False))
-    print(f'  unconstrained: solve {ru.timings["solve"]:.4f} s, cost {ru.objective:.6g}, certified '
+    ours = t['gram'] + ru.timings['solve']
+    print(f'  unconstrained: gram + solve {ours:.4f} s, cost {ru.objective:.8g}, certified '
           f'{ru.certificate.certified} (min_eig_F {ru.certificate.min_eig_F:.3g})')
-    td = dense_lstsq_seconds(ex['e'], ex['u'], 500, ts)
-    print(f'  (a) dense-regressor lstsq: {td:.3f} s -> ratio to our unconstrained gram+solve '
-          f'{td / (t["gram"] + ru.timings["solve"]):.1f}x')
+    td = dense_lstsq_seconds(ex, 500)
+    print(f'  (a) dense-regressor lstsq m=500: {td:.3f} s = {td / ours:.1f}x our gram + solve')
+    n_py, m_py = 6000, 100
+    tpy, why = pyvrft_seconds(ex, m_py, n_py)
+    if tpy is None:
+        print(f'  (b) pyvrft: {why}')
+    else:
+        t0 = time.perf_counter()
+        gs = gram_mod.ifir_gram(ex['e'][:n_py], ex['u'][:n_py], m_py, TS, valid=ex['valid'][:n_py])
+        synthesize_ifir(gs, SynthesisOptions(enforce_passivity=False))
+        ts_ = time.perf_counter() - t0
+        print(f'  (b) pyvrft 1.2 vrft.design, smaller m={m_py}, N={n_py} (m=500, N=36000 too slow): '
+              f'{tpy:.3f} s = {tpy / ts_:.0f}x our gram + solve ({ts_:.4f} s) on the same basis and data')
     if not args.skip_osqp:
-        r2 = synthesize_ifir(g, SynthesisOptions(solver='osqp', tol=1e-6))
-        s2 = r2.timings['solve'] + r2.timings['cuts']
-        print(f'  (c) osqp/primal eps 1e-6: solve {s2:.2f} s ({s2 / (t["solve"]):.1f}x default), status '
-              f'{r2.status}, cost rel diff {abs(r2.objective - res.objective) / res.objective:.2e}')
+        osqp_line(g, res, args.osqp_limit, 'SISO')
+    threads_compare()
 
-    print('== MIMO 3x3 m=200, N=12000 at 200 Hz')
-    t, res, ex = pipeline(3, 60.0, 200, ts, SynthesisOptions())
-    show('passive daqp/dual (default)', t, res)
+    print('== MIMO 3x3 m=200, N=12000 at 200 Hz (60 s of 1 kHz data)')
+    tp, ex = prepare(3, 60.0, 200)
+    t, res = run('passive (default: exchange through the dual, daqp)', tp, ex['gram'], SynthesisOptions())
+    td = dense_lstsq_seconds(ex, 200)
+    ru = synthesize_ifir(ex['gram'], SynthesisOptions(enforce_passivity=False))
+    print(f'  (a) dense-regressor lstsq: {td:.3f} s = {td / (t["gram"] + ru.timings["solve"]):.1f}x our gram + solve')
     if not args.skip_osqp:
-        r2 = synthesize_ifir(ex['gram'], SynthesisOptions(solver='osqp', method='primal', tol=1e-6))
-        s2 = r2.timings['solve'] + r2.timings['cuts']
-        print(f'  (c) osqp/primal: solve {s2:.2f} s ({s2 / t["solve"]:.1f}x), status {r2.status}, '
-              f'cost rel diff {abs(r2.objective - res.objective) / res.objective:.2e}')
+        osqp_line(ex['gram'], res, args.osqp_limit, 'MIMO')
 
 
 if __name__ == '__main__':

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.passivity import (certify, fir_hermitian, fir_lipschitz_bound, local_minima,
+from ifir_ros.core.passivity import (certify, certify_detail, direct_hermitian, fir_hermitian,
+                                     fir_lipschitz_bound, lam_min_3x3, local_minima,
                                      min_eig_grid)
 
 
@@ -151,3 +152,59 @@ def test_bad_input_names_field():
         certify([1.0, 0.0], np.eye(2))
     with pytest.raises(InputError, match='grid'):
         certify([1.0], 0.0, grid=1)
+
+
+def test_closed_form_3x3_smallest_eigenvalue_matches_lapack():
+    rng = np.random.default_rng(7)
+    A = rng.normal(size=(4000, 3, 3)) + 1j * rng.normal(size=(4000, 3, 3))
+    A = A + np.conj(np.swapaxes(A, 1, 2))
+    # Clustered spectra (double smallest, double largest, triple) in random unitary bases: the
+    # hard cases of the trigonometric formula.
+    Q = np.linalg.qr(rng.normal(size=(300, 3, 3)) + 1j * rng.normal(size=(300, 3, 3)))[0]
+    spectra = np.array([[1.0, 1.0, 3.0], [-2.0, 5.0, 5.0], [0.7, 0.7, 0.7]])
+    D = np.repeat(spectra, 100, axis=0) * (1 + 1e-9 * rng.normal(size=(300, 3)))
+    B = np.einsum('rij,rj,rkj->rik', Q, D, np.conj(Q))
+    F = np.concatenate([A, B, np.zeros((1, 3, 3)), np.diag([3.0, -1.0, 2.0])[None].astype(complex)])
+    lam, err = lam_min_3x3(F)
+    ref = np.linalg.eigvalsh(F)[:, 0]
+    assert np.all(np.abs(lam - ref) <= err)
+    assert lam[-1] == pytest.approx(-1.0, abs=1e-14) and lam[-2] == 0.0
+    assert np.max(err / np.linalg.norm(F, axis=(1, 2)).clip(1e-300)) < 1e-5     # allowance is small
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_subdivided_bound_is_rigorous_and_tighter(seed):
+    rng = np.random.default_rng(20 + seed)
+    m = int(rng.integers(150, 400))
+    h = rng.normal(size=m) * rng.uniform(0.97, 0.995) ** np.arange(m)
+    theta, lam = min_eig_grid(h, 2 ** 22)
+    h[0] -= 0.5 * (lam.min() - 2e-3)                        # true min F = 2e-3
+    true_min = min_eig_grid(h, 2 ** 22)[1].min()
+    plain = certify(h, 0.0, 2 ** 10, max_depth=0)
+    fine = certify(h, 0.0, 2 ** 10)
+    assert plain.bound < 0 <= fine.bound <= true_min             # subdivision certifies, rigorously
+    assert fine.certified and fine.bound >= 0.25 * true_min               # and tight
+    cert, failing = certify_detail(h - np.r_[2e-3, np.zeros(m - 1)], 0.0, 2 ** 10)
+    assert not cert.certified and cert.bound <= true_min - 4e-3 and len(failing)
+
+
+def test_subdivided_bound_mimo_rigorous():
+    rng = np.random.default_rng(31)
+    m = 80
+    H = rng.normal(size=(m, 3, 3)) * 0.95 ** np.arange(m)[:, None, None]
+    lam = np.linalg.eigvalsh(brute_F(H, np.linspace(0, np.pi, 2 ** 14 + 1)))[:, 0]
+    H[0] -= 0.5 * (lam.min() - 1e-2) * np.eye(3)
+    cert = certify(H, np.eye(3), 2 ** 10)
+    theta = np.linspace(0, np.pi, 2 ** 16 + 1)
+    true_min = np.linalg.eigvalsh(brute_F(H, theta))[:, 0].min()
+    assert cert.certified and 0 <= cert.bound <= true_min
+    assert certify(H, np.eye(3), 2 ** 10, max_depth=0).bound <= cert.bound
+
+
+def test_direct_hermitian_matches_fft():
+    rng = np.random.default_rng(2)
+    H = rng.normal(size=(9, 2, 2))
+    theta, F, dF = fir_hermitian(H, 32, derivative=True)
+    Fd, dFd = direct_hermitian(H, theta)
+    np.testing.assert_allclose(Fd, F, atol=1e-12)
+    np.testing.assert_allclose(dFd, dF, atol=1e-11)

@@ -66,3 +66,13 @@ def test_misuse_raises_input_error():
         QP(np.eye(2), np.zeros(2), np.ones((1, 2)), np.ones(1), np.zeros(1))
     with pytest.raises(InputError, match='warm_start'):
         solve_qp(qp, 'daqp', warm_start=np.zeros(3))
+
+
+def test_time_limit_is_validated_and_accepted():
+    qp = small_qp()
+    with pytest.raises(InputError, match='time_limit'):
+        solve_qp(qp, 'daqp', time_limit=-1.0)
+    ref = solve_qp(qp, 'daqp')
+    for solver in ('daqp', 'osqp'):
+        res = solve_qp(qp, solver, time_limit=10.0)          # generous: must not change the answer
+        assert res.ok and res.obj == pytest.approx(ref.obj, rel=1e-5)

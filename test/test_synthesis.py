@@ -6,6 +6,7 @@ import scipy.signal as sig
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.gram import dense_gram, regressor_rows
 from ifir_ros.core.passivity import certify, min_eig_grid
+from ifir_ros.core.qp import QP, solve_qp
 from ifir_ros.core.synthesis import SynthesisOptions, synthesize_ifir
 
 TS = 0.005
@@ -147,3 +148,65 @@ def test_mimo_passive_certified_symmetric_psd():
 def test_options_validation_names_field(field, value):
     with pytest.raises(InputError, match=field):
         SynthesisOptions(**{field: value})
+
+
+def mimo_gram(nc=2, m=12, n=2500, seed=3):
+    rng = np.random.default_rng(seed)
+    e = rng.standard_normal((n, nc))
+    Htrue = rng.normal(size=(m, nc, nc)) * 0.6 ** np.arange(m)[:, None, None]
+    u = np.stack([sum(np.convolve(e[:, j], Htrue[:, i, j])[:n] for j in range(nc))
+                  for i in range(nc)], axis=1) + 0.01 * rng.standard_normal((n, nc))
+    return dense_gram(e, u, m, TS)
+
+
+@pytest.mark.parametrize('case', ['siso', 'mimo2', 'mimo3'])
+def test_dual_equals_primal_optimum(siso, case):
+    """The exchange method through its dual reaches the primal QP's optimum (same rows)."""
+    if case == 'siso':
+        g, opts = siso[0], dict(eps=1e-3, grid_M=100, rho0=5.0, rho=0.9)
+    else:
+        g = mimo_gram(nc=2) if case == 'mimo2' else mimo_gram(nc=3, m=10, seed=4)
+        opts = dict(eps=1e-3, grid_M=48, rho0=2.0, rho=0.9)
+    dual = synthesize_ifir(g, SynthesisOptions(method='dual', **opts))
+    primal = synthesize_ifir(g, SynthesisOptions(method='primal', **opts))
+    free = synthesize_ifir(g, SynthesisOptions(enforce_passivity=False))
+    assert dual.status == primal.status == 'certified'
+    assert dual.solver.endswith('/dual') and SynthesisOptions().method == 'auto'
+    assert dual.objective == pytest.approx(primal.objective, rel=1e-6)
+    assert dual.objective > free.objective * (1 + 1e-6)           # the constraints bind
+
+
+def test_loop_certifies_a_dip_between_samples():
+    """Regression: with only Theorem 1's sampled rows the optimum dips below 0 between samples;
+    the exchange loop must find the dip and certify."""
+    rng = np.random.default_rng(11)
+    n, m, M = 4000, 60, 8
+    e = rng.standard_normal(n)
+    k = np.arange(m)
+    h = 0.9 ** k * np.cos(1.3 * k) * 2.0                       # strongly resonant: F dips near 1.3 rad
+    h[0] = 0.2
+    u = np.convolve(e, h)[:n] + 0.01 * rng.standard_normal(n)
+    g = dense_gram(e, u, m, TS)
+    # Independent reference: the QP with only the M + 1 sampled rows (Theorem 1 alone).
+    thq = np.linspace(0, np.pi, M + 1)
+    A = np.zeros((M + 1, m + 1))
+    A[:, :m] = 2 * np.cos(np.outer(thq, k))
+    qp = QP(g.R, -g.b[0], A, np.full(M + 1, 1e-3), np.full(M + 1, np.inf),
+            lb=np.r_[np.full(m, -1e3), 0.0], ub=np.r_[np.full(m, 1e3), np.inf])
+    sampled = solve_qp(qp, 'daqp').x
+    assert min_eig_grid(sampled[:m], 2 ** 16)[1].min() < -1e-2      # dips between the samples
+    res = synthesize_ifir(g, SynthesisOptions(eps=1e-3, grid_M=M))
+    assert res.status == 'certified' and res.rounds > 1
+    assert min_eig_grid(res.H, 2 ** 20)[1].min() >= 0.0
+    assert res.certificate.bound <= min_eig_grid(res.H, 2 ** 20)[1].min()
+
+
+def test_zero_eps_terminates_with_certificate_or_reason(siso):
+    """eps = 0 leaves no margin for the certificate: the loop raises the margin locally and
+    ends within max_rounds (certified, or not_certified with a reason)."""
+    res = synthesize_ifir(siso[0], SynthesisOptions(eps=0.0, grid_M=50, max_rounds=25))
+    assert res.rounds <= 25
+    assert res.status == 'certified' or res.status.startswith('not_certified: ')
+    assert res.certificate.certified == (res.status == 'certified')
+    if res.certificate.certified:
+        assert min_eig_grid(res.H, 2 ** 18)[1].min() >= 0.0

@@ -15,9 +15,14 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ['Certificate', 'certify', 'fir_hermitian', 'min_eig_grid', 'local_minima',
-           'refine_minima', 'fir_lipschitz_bound', 'interval_bound', 'as_fir_array']
+           'refine_minima', 'fir_lipschitz_bound', 'interval_bound', 'as_fir_array',
+           'certify_detail', 'direct_hermitian', 'lam_min_3x3']
 
 _GAMMA_SYM_RTOL = 1e-12
+_SUBDIVIDE = 8               # children per failing interval
+_SUBDIVIDE_DEPTH = 4         # levels: the remainder L2 delta^2 / 8 shrinks 8^(2 depth)-fold
+_SUBDIVIDE_BUDGET = 2 ** 18  # sub-intervals evaluated in total (direct sums)
+_DIRECT_CHUNK = 2048         # angles per direct-sum block (bounds memory at r x m)
 
 
 def as_fir_array(H):
@@ -84,10 +89,64 @@ def fir_hermitian(H, n_grid, derivative=False):
 
 
 def _lam_min(F):
-    """Smallest eigenvalue of each Hermitian matrix in a (N, nc, nc) stack."""
+    """Smallest eigenvalue of each Hermitian matrix in a (N, nc, nc) stack (closed form for 3x3)."""
     if F.shape[1] == 1:
         return np.real(F[:, 0, 0]).copy()
+    if F.shape[1] == 3:
+        return lam_min_3x3(F)[0]
     return np.linalg.eigvalsh(F)[:, 0]
+
+
+def _lam_min_lower(F):
+    """Rigorous-in-practice lower bounds of lambda_min for a (N, nc, nc) Hermitian stack, (N,).
+
+    SISO and LAPACK (nc != 3) values are returned as they are (their round-off is covered by
+    :func:`_roundoff_allowance`); the closed-form 3x3 values minus their own allowance.
+    """
+    if F.shape[1] == 3:
+        lam, err = lam_min_3x3(F)
+        return lam - err
+    return _lam_min(F)
+
+
+def lam_min_3x3(F):
+    """Smallest eigenvalue of each 3x3 Hermitian matrix by the trigonometric (Cardano) method.
+
+    With q = tr(A)/3, B = A - qI, p = sqrt(||B||_F^2 / 6) and r = det(B) / (2 p^3) in [-1, 1],
+    the eigenvalues are q + 2p cos(phi + 2 pi j / 3), phi = acos(r) / 3, and the smallest is j = 1.
+
+    Floating-point allowance. q, B, p and det(B) are computed with errors of a few u ||A||_F
+    (u the unit round-off), and lambda_min is 1-Lipschitz in A (Weyl), so the smooth part of the
+    error is bounded by c1 u ||A||_F. Where the two smallest eigenvalues coincide (r -> 1) the map
+    r -> lambda has a square-root singularity: an error |dr| <= c u in r moves lambda by at most
+    0.82 p sqrt(c u). The returned allowance is 2^10 u ||A||_F + 16 sqrt(u) p, far above both
+    terms (test_passivity compares with LAPACK's eigvalsh on random and clustered matrices).
+
+    Parameters
+    ----------
+    F : (N, 3, 3) complex or real ndarray, Hermitian.
+
+    Returns
+    -------
+    lam : (N,) ndarray. lambda_min.
+    err : (N,) ndarray. Allowance: |lam - true lambda_min| <= err.
+    """
+    a00, a11, a22 = F[:, 0, 0].real, F[:, 1, 1].real, F[:, 2, 2].real
+    a01, a02, a12 = F[:, 0, 1], F[:, 0, 2], F[:, 1, 2]
+    q = (a00 + a11 + a22) / 3.0
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    off = np.abs(a01) ** 2 + np.abs(a02) ** 2 + np.abs(a12) ** 2
+    p2 = (b00 ** 2 + b11 ** 2 + b22 ** 2 + 2.0 * off) / 6.0
+    p = np.sqrt(p2)
+    det = (b00 * b11 * b22 + 2.0 * np.real(a01 * a12 * np.conj(a02))
+           - b00 * np.abs(a12) ** 2 - b11 * np.abs(a02) ** 2 - b22 * np.abs(a01) ** 2)
+    safe = p > 0
+    r = np.where(safe, det / (2.0 * np.where(safe, p, 1.0) ** 3), 0.0)
+    phi = np.arccos(np.clip(r, -1.0, 1.0)) / 3.0
+    lam = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    u = np.finfo(float).eps
+    norm_f = np.sqrt(a00 ** 2 + a11 ** 2 + a22 ** 2 + 2.0 * off)
+    return lam, 1024.0 * u * norm_f + 16.0 * np.sqrt(u) * p
 
 
 def min_eig_grid(H, n_grid):
@@ -182,6 +241,7 @@ def interval_bound(H, theta, F, dF, lam0):
     L2 = 2.0 * np.sum(k ** 2 * norms)
     half = 0.5 * delta
     # End values at theta_q + half (q < n) and theta_q - half (q > 0), by stack index.
+    lam0 = _lam_min_lower(F) if F.shape[1] == 3 else lam0
     best = float(np.min(lam0))
     for sl, d in ((slice(0, -1), +half), (slice(1, None), -half)):
         # Each entry is a lower bound of lambda_min(F_q + d F'_q): cheap (Weyl) or exact.
@@ -189,7 +249,7 @@ def interval_bound(H, theta, F, dF, lam0):
         need = np.flatnonzero(ends < best)
         if len(need):
             q = np.arange(len(theta))[sl][need]
-            ends[need] = _lam_min(F[q] + d * dF[q])
+            ends[need] = _lam_min_lower(F[q] + d * dF[q])
         best = min(best, float(np.min(ends)))
     fp = _roundoff_allowance(H, delta, len(theta))
     return best - L2 * delta ** 2 / 8.0 - fp
@@ -243,18 +303,36 @@ class Certificate:
                 'bound': float(self.bound), 'grid': int(self.grid)}
 
 
-def certify(H, Gamma, grid=2 ** 16):
+def certify(H, Gamma, grid=2 ** 16, max_depth=_SUBDIVIDE_DEPTH):
     """Passivity certificate of the iFIR controller (H, Gamma).
+
+    The second-order bound of :func:`interval_bound` is evaluated per grid interval; intervals
+    whose bound is below half the grid minimum (or below 0) are subdivided ``_SUBDIVIDE``-fold,
+    with F and F' evaluated exactly at the sub-points by direct sums, until their bound clears
+    that level or ``max_depth`` is reached. Every leaf bound is rigorous, so their minimum is.
 
     Parameters
     ----------
     H : (m,) or (m, nc, nc) array_like. FIR coefficients.
     Gamma : (nc, nc) array_like or scalar. Integral gain.
     grid : int. Number of grid intervals on [0, pi] (>= 2; 2**16 by default).
+    max_depth : int >= 0. Subdivision levels of failing intervals (0: grid bound only).
 
     Returns
     -------
     Certificate
+    """
+    return certify_detail(H, Gamma, grid, max_depth)[0]
+
+
+def certify_detail(H, Gamma, grid=2 ** 16, max_depth=_SUBDIVIDE_DEPTH):
+    """:func:`certify` plus the angles where the bound still fails.
+
+    Returns
+    -------
+    cert : Certificate
+    failing : (r,) ndarray [rad]. Centres of the leaf intervals whose bound is < 0 (empty when
+        certified on F); the synthesis adds cuts there.
     """
     H = as_fir_array(H)
     nc = H.shape[1]
@@ -262,14 +340,140 @@ def certify(H, Gamma, grid=2 ** 16):
     if G.shape != (nc, nc) or not np.all(np.isfinite(G)):
         raise InputError('Gamma', f'expected finite ({nc}, {nc}), got shape {G.shape}')
     n = _check_grid(grid)
+    if int(max_depth) != max_depth or max_depth < 0:
+        raise InputError('max_depth', 'must be an integer >= 0')
     asym = float(np.max(np.abs(G - G.T)))
     symmetric = asym <= _GAMMA_SYM_RTOL * max(1.0, float(np.max(np.abs(G))))
     g_min = float(np.linalg.eigvalsh(0.5 * (G + G.T))[0])
     theta, F, dF = fir_hermitian(H, n, derivative=True)
     lam0 = _lam_min(F)
     i_min = int(np.argmin(lam0))
-    bound = interval_bound(H, theta, F, dF, lam0)
+    grid_min = float(lam0[i_min])
+    if grid_min <= 0 or max_depth == 0:
+        bound = interval_bound(H, theta, F, dF, lam0)
+        failing = theta[[i_min]] if bound < 0 else np.zeros(0)
+    else:
+        bound, failing = _subdivided_bound(H, theta, F, dF, 0.5 * grid_min, int(max_depth))
     ok = bool(symmetric and g_min >= 0.0 and bound >= 0.0)
-    return Certificate(certified=ok, min_eig_F=float(lam0[i_min]), bound=float(bound), grid=n,
+    cert = Certificate(certified=ok, min_eig_F=grid_min, bound=float(bound), grid=n,
                        gamma_min_eig=g_min, gamma_symmetric=bool(symmetric),
                        theta_min=float(theta[i_min]))
+    return cert, failing
+
+
+# ------------------------------------------------------------------ adaptive interval subdivision
+def direct_hermitian(H, thetas, derivative=True):
+    """F(theta) and dF/dtheta at arbitrary angles by direct sums, O(m nc^2) per angle.
+
+    Parameters
+    ----------
+    H : (m, nc, nc) ndarray.
+    thetas : (r,) ndarray [rad].
+    derivative : bool.
+
+    Returns
+    -------
+    F : (r, nc, nc) ndarray (real for nc == 1). dF : same, only when ``derivative``.
+    """
+    H = as_fir_array(H)
+    m, nc, _ = H.shape
+    k = np.arange(m, dtype=float)
+    Hf = H.reshape(m, nc * nc)
+    Fs, dFs = [], []
+    for lo in range(0, len(thetas), _DIRECT_CHUNK):
+        ph = _phases(thetas[lo:lo + _DIRECT_CHUNK], m)                          # (r, m)
+        Fs.append(_hermitian_part((ph @ Hf).reshape(-1, nc, nc)))
+        if derivative:
+            dFs.append(_hermitian_part((-1j * (ph * k) @ Hf).reshape(-1, nc, nc)))
+    empty = np.zeros((0, nc, nc))
+    F = np.concatenate(Fs) if Fs else empty
+    if not derivative:
+        return F
+    return F, (np.concatenate(dFs) if dFs else empty)
+
+
+def _phases(thetas, m):
+    """e^{-jk theta} (r, m) by a running product along k: one complex multiply per term instead
+    of an exponential; the relative error after k products is <= 3 k u (covered by
+    :func:`_direct_allowance`)."""
+    ph = np.empty((len(thetas), m), complex)
+    ph[:, 0] = 1.0
+    if m > 1:
+        ph[:, 1:] = np.exp(-1j * np.asarray(thetas, float))[:, None]
+    return np.cumprod(ph, axis=1)
+
+
+def _pair_bounds(FA, dFA, lamA, FB, dFB, lamB, delta, L2, target):
+    """Second-order lower bound on each interval [a, b] of width ``delta`` (see interval_bound).
+
+    The tangent end values lambda_min(F_a + delta/2 F'_a) and lambda_min(F_b - delta/2 F'_b) are
+    bounded cheaply by Weyl (lambda_min F - delta/2 ||F'||_F) and computed exactly only where the
+    cheap bound would put the interval below ``target``.
+    """
+    half = 0.5 * delta
+    rem = L2 * delta ** 2 / 8.0
+    low = np.minimum(lamA, lamB)
+    for Fx, dFx, lamx, d in ((FA, dFA, lamA, half), (FB, dFB, lamB, -half)):
+        ends = lamx - half * np.sqrt(np.sum(np.abs(dFx) ** 2, axis=(1, 2)))
+        need = np.flatnonzero(ends - rem < target)
+        if len(need):
+            ends[need] = _lam_min_lower(Fx[need] + d * dFx[need])
+        low = np.minimum(low, ends)
+    return low - rem
+
+
+def _subdivided_bound(H, theta, F, dF, target, max_depth):
+    """min over leaf intervals of their rigorous bounds, subdividing those below ``target``.
+
+    Returns (bound, failing angles). The grid values use the FFT allowance, the sub-point values
+    the direct-sum allowance; each interval's final bound is the larger of its own bound and the
+    minimum of its children's (both are rigorous).
+    """
+    m = H.shape[0]
+    k = np.arange(m, dtype=float)
+    L2 = 2.0 * np.sum(k ** 2 * _coef_norms(H))
+    delta = theta[1] - theta[0]
+    lam = _lam_min_lower(F)
+    fp_grid = _roundoff_allowance(H, delta, len(theta))
+    fp_direct = _direct_allowance(H)
+    b = _pair_bounds(F[:-1], dF[:-1], lam[:-1], F[1:], dF[1:], lam[1:], delta, L2, target + fp_grid)
+    b -= fp_grid
+    left = theta[:-1]
+    leaves, failing = [], []
+    budget = _SUBDIVIDE_BUDGET
+    for _ in range(max_depth):
+        bad = np.flatnonzero(b < target)
+        if not len(bad) or len(bad) * _SUBDIVIDE > budget:
+            break
+        budget -= len(bad) * _SUBDIVIDE
+        leaves.append(np.delete(b, bad))
+        a0, parent = left[bad], b[bad]
+        delta /= _SUBDIVIDE
+        pts = (a0[:, None] + delta * np.arange(_SUBDIVIDE + 1)[None, :]).ravel()
+        Fp, dFp = direct_hermitian(H, pts)
+        lp = _lam_min_lower(Fp)
+        i0 = (np.arange(len(bad))[:, None] * (_SUBDIVIDE + 1) + np.arange(_SUBDIVIDE)[None, :]).ravel()
+        child = _pair_bounds(Fp[i0], dFp[i0], lp[i0], Fp[i0 + 1], dFp[i0 + 1], lp[i0 + 1], delta, L2,
+                             target + fp_direct) - fp_direct
+        child = child.reshape(len(bad), _SUBDIVIDE)
+        # A parent whose own bound beats all its children's stays a leaf with its own bound.
+        keep = parent >= child.min(axis=1)
+        leaves.append(parent[keep])
+        failing.append(a0[keep & (parent < 0)] + 0.5 * delta * _SUBDIVIDE)
+        b = child[~keep].ravel()
+        left = (a0[~keep, None] + delta * np.arange(_SUBDIVIDE)[None, :]).ravel()
+    leaves.append(b)
+    failing.append(left[b < 0] + 0.5 * delta)
+    return float(np.min(np.concatenate(leaves))), np.concatenate(failing)
+
+
+def _direct_allowance(H):
+    """Floating-point allowance of direct-sum values: the running-product phase of term k carries
+    a relative error <= 3 k u <= 3 m u, and the m-term sums <= m u sum |terms| (derivative terms
+    weighted by the step); 8 (m + 8)(pi + 1) u per unit of scale covers both with room."""
+    u = np.finfo(float).eps
+    m = H.shape[0]
+    k = np.arange(m, dtype=float)
+    fro = np.sqrt(np.sum(H ** 2, axis=(1, 2)))
+    scale = 2.0 * np.sum((1.0 + k) * fro)
+    return 8.0 * u * (m + 8) * (np.pi + 1.0) * H.shape[1] * scale

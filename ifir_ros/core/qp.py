@@ -148,7 +148,7 @@ class QPResult:
         return self.status is QPStatus.SOLVED
 
 
-def solve_qp(qp, solver='daqp', warm_start=None, tol=1e-9):
+def solve_qp(qp, solver='daqp', warm_start=None, tol=1e-9, time_limit=0.0):
     """Solve ``qp`` with the named backend.
 
     Parameters
@@ -159,6 +159,8 @@ def solve_qp(qp, solver='daqp', warm_start=None, tol=1e-9):
         are given zero duals. Used by DAQP (initial working set from the constraints active at
         x) and OSQP (x and y); ignored by the interior-point methods (which gain little).
     tol : float. Feasibility / optimality tolerance passed to the backend.
+    time_limit : float >= 0. Wall-clock limit of the backend call [s], 0 for none (OSQP and
+        DAQP honour it; the result's status then says how far it got).
 
     Returns
     -------
@@ -168,9 +170,11 @@ def solve_qp(qp, solver='daqp', warm_start=None, tol=1e-9):
         raise InputError('solver', f'unknown QP solver {solver!r}; choose one of {SOLVERS}')
     if not tol > 0:
         raise InputError('tol', 'must be > 0')
+    if not (time_limit >= 0 and np.isfinite(time_limit)):
+        raise InputError('time_limit', 'must be finite and >= 0')
     x0, y0 = _warm_vectors(qp, warm_start)
     t0 = time.perf_counter()
-    x, y, yb, status, iters = _BACKENDS[solver](qp, x0, y0, tol)
+    x, y, yb, status, iters = _BACKENDS[solver](qp, x0, y0, tol, float(time_limit))
     seconds = time.perf_counter() - t0
     x = np.asarray(x, float)
     obj = qp.objective(x) if np.all(np.isfinite(x)) else float('nan')
@@ -206,7 +210,7 @@ _DAQP_STATUS = {1: QPStatus.SOLVED, 2: QPStatus.SOLVED, -1: QPStatus.PRIMAL_INFE
                 -3: QPStatus.DUAL_INFEASIBLE, -4: QPStatus.MAX_ITER}
 
 
-def _solve_daqp(qp, x0, y0, tol):
+def _solve_daqp(qp, x0, y0, tol, time_limit=0.0):
     import daqp
     lb, ub = qp.bounds()
     A = np.ascontiguousarray(qp.dense_A())
@@ -214,7 +218,7 @@ def _solve_daqp(qp, x0, y0, tol):
     bl = np.concatenate([_clip_inf(lb), _clip_inf(qp.l if qp.n_rows else [])])
     sense = np.zeros(len(bu), dtype=np.int32)
     sense[bu == bl] = 5                                      # equality rows and fixed variables
-    kwargs = dict(primal_tol=tol, dual_tol=tol, iter_limit=100000)
+    kwargs = dict(primal_tol=tol, dual_tol=tol, iter_limit=100000, time_limit=time_limit)
     if x0 is not None and np.all(np.isfinite(x0)):
         # DAQP builds its initial working set from the constraints active at the guess.
         kwargs['primal_start'] = np.asarray(x0, float)
@@ -244,13 +248,14 @@ def _split_duals(qp, y_all, idx):
     return y_all[:qp.n_rows], yb
 
 
-def _solve_osqp(qp, x0, y0, tol):
+def _solve_osqp(qp, x0, y0, tol, time_limit=0.0):
     import osqp
     A, l, u, idx = _stacked_rows(qp)
     P = sp.triu(sp.csc_matrix(qp.P), format='csc')
     solver = osqp.OSQP()
     solver.setup(P, np.asarray(qp.q, float), A, _clip_inf(l), _clip_inf(u), eps_abs=tol,
-                 eps_rel=tol, polishing=True, verbose=False, max_iter=200000)
+                 eps_rel=tol, polishing=True, verbose=False, max_iter=200000,
+                 **({'time_limit': time_limit} if time_limit > 0 else {}))   # OSQP rejects 0
     if x0 is not None:
         y_all = np.zeros(A.shape[0])
         y_all[:qp.n_rows] = y0
@@ -261,7 +266,8 @@ def _solve_osqp(qp, x0, y0, tol):
     status = {S.OSQP_SOLVED: QPStatus.SOLVED, S.OSQP_SOLVED_INACCURATE: QPStatus.SOLVED_INACCURATE,
               S.OSQP_PRIMAL_INFEASIBLE: QPStatus.PRIMAL_INFEASIBLE,
               S.OSQP_DUAL_INFEASIBLE: QPStatus.DUAL_INFEASIBLE,
-              S.OSQP_MAX_ITER_REACHED: QPStatus.MAX_ITER}.get(st, QPStatus.FAILED)
+              S.OSQP_MAX_ITER_REACHED: QPStatus.MAX_ITER,
+              S.OSQP_TIME_LIMIT_REACHED: QPStatus.MAX_ITER}.get(st, QPStatus.FAILED)
     if res.x is None or status in (QPStatus.PRIMAL_INFEASIBLE, QPStatus.DUAL_INFEASIBLE):
         return _nan_result(qp, status)
     y, yb = _split_duals(qp, np.asarray(res.y, float), idx)
@@ -269,7 +275,7 @@ def _solve_osqp(qp, x0, y0, tol):
 
 
 # ---------------------------------------------------------------------------------------- PIQP
-def _solve_piqp(qp, x0, y0, tol):
+def _solve_piqp(qp, x0, y0, tol, time_limit=0.0):
     import piqp
     lb, ub = qp.bounds()
     A = qp.dense_A()
@@ -301,7 +307,7 @@ def _solve_piqp(qp, x0, y0, tol):
 
 
 # ------------------------------------------------------------------------------------ Clarabel
-def _solve_clarabel(qp, x0, y0, tol):
+def _solve_clarabel(qp, x0, y0, tol, time_limit=0.0):
     import clarabel
     A, l, u, idx = _stacked_rows(qp)
     eq = l == u

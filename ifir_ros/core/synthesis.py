@@ -15,9 +15,11 @@ after each solve, cuts at the most violated local minima of lambda_min F on the 
 re-solves warm, until :func:`ifir_ros.core.passivity.certify` (the ONLY source of ``certified``)
 succeeds or ``max_rounds`` is reached.
 
-Two solution methods share the same rows: ``primal`` assembles one :class:`~.qp.QP` per round for
-the selected backend; ``dual`` factors blockdiag(R) once, adds box rows lazily, and solves the
-small dual QP (one multiplier per active-candidate row) on the selected backend.
+Two solution methods share the same rows: ``dual`` (the default) factors blockdiag(R) once,
+adds box rows lazily and lets DAQP (a dual active-set method) solve the identity-Hessian form
+y = L'x, whose dual over the working set is the small dual 0.5 lam'Z'Z lam + f'lam (measured
+faster than handing the dense Z'Z to DAQP, which is singular once rows outnumber variables);
+``primal`` assembles one full :class:`~.qp.QP` per round for any backend (OSQP included).
 """
 import time
 from dataclasses import dataclass, field
@@ -26,14 +28,15 @@ import numpy as np
 import scipy.linalg as sla
 
 from .errors import InputError
-from .passivity import certify, fir_hermitian, local_minima, refine_minima, _lam_min
+from .passivity import certify, certify_detail, direct_hermitian, fir_hermitian, local_minima, _lam_min
 from .qp import QP, SOLVERS, solve_qp
 
 __all__ = ['SynthesisOptions', 'SynthesisResult', 'synthesize_ifir', 'unpack_theta', 'pack_theta']
 
 METHODS = ('auto', 'primal', 'dual')
-_DENSE_CUT_FRACTION = 0.99     # dense-grid minima below eps * this get a cut (see _cut_rows)
-_GRID_ESCALATION = (1, 4, 16)  # certificate grid multipliers tried when only the bound fails
+_VIOLATION_FRACTION = 1e-2    # an F row counts as violated below eps (1 - this) - tiny
+_NEWTON_STEPS = 4              # safeguarded Newton steps refining each search-grid minimum
+_MARGIN_GROWTH = 2.0           # local eps multiplier after a failed certificate
 
 
 @dataclass(frozen=True)
@@ -48,12 +51,15 @@ class SynthesisOptions:
     rho0 : float >= 1, rho : float in (0, 1). Bounds ||H_k||_2 <= rho0 rho^k.
     ridge : float >= 0. Adds ridge * trace(R)/p * I to R (relative, so scale-free).
     solver : {'daqp', 'osqp', 'piqp', 'clarabel'}. QP backend.
-    method : {'auto', 'primal', 'dual'}. 'auto': primal for SISO, dual for MIMO (measured in
-        bench/train_speed.py).
+    method : {'auto', 'primal', 'dual'}. 'dual' (= 'auto'): exchange method solved through its
+        small dual (P factored once); 'primal': one full QP per round on the backend.
     max_rounds : int >= 1. Exchange rounds before giving up.
     certificate_grid : int >= 1024. Dense grid (intervals on [0, pi]) of the certificate.
     tol : float > 0. QP tolerance.
-    max_cuts_per_round : int >= 1.
+    max_cuts_per_round : int >= 1. Between-sample cuts added per round at most.
+    search_factor : int >= 2. Search grid between samples: the power of two >= search_factor * m
+        intervals (one FFT per round).
+    time_limit : float >= 0. Wall-clock limit of each QP solve [s] (OSQP, DAQP); 0: none.
     """
 
     enforce_passivity: bool = True
@@ -67,7 +73,9 @@ class SynthesisOptions:
     max_rounds: int = 40
     certificate_grid: int = 2 ** 16
     tol: float = 1e-9
-    max_cuts_per_round: int = 50
+    max_cuts_per_round: int = 64
+    search_factor: int = 8
+    time_limit: float = 0.0
 
     def __post_init__(self):
         _require(self.eps >= 0 and np.isfinite(self.eps), 'eps', 'must be finite and >= 0')
@@ -84,6 +92,9 @@ class SynthesisOptions:
         _require(self.tol > 0, 'tol', 'must be > 0')
         _require(int(self.max_cuts_per_round) == self.max_cuts_per_round and self.max_cuts_per_round >= 1,
                  'max_cuts_per_round', 'must be an integer >= 1')
+        _require(int(self.search_factor) == self.search_factor and self.search_factor >= 2,
+                 'search_factor', 'must be an integer >= 2')
+        _require(self.time_limit >= 0 and np.isfinite(self.time_limit), 'time_limit', 'must be finite and >= 0')
 
 
 def _require(ok, name, message):
@@ -101,12 +112,12 @@ class SynthesisResult:
     Gamma : (nc, nc) ndarray. Integral gain (exactly symmetric when passivity is enforced).
     certificate : passivity.Certificate. From :func:`passivity.certify` on the returned H, Gamma.
     objective : float. Mean squared fit cost ``gram.cost`` (without the ridge term).
-    status : str. 'certified', 'unconstrained', 'not_certified' (rounds exhausted or the bound
-        failed on every grid tried) or 'solver_failed: <QP status>'.
+    status : str. 'certified', 'unconstrained', 'not_certified: <reason>' (rounds exhausted or
+        the loop stalled) or 'solver_failed: <QP status>'.
     rounds : int. Solves performed.
     n_constraints : int. Rows in the last solve (box rows counted only where explicit).
     timings : dict. Seconds by stage ('solve', 'certificate', 'cuts').
-    solver : str. e.g. 'daqp/primal'.
+    solver : str. e.g. 'daqp/dual'.
     """
 
     H: np.ndarray
@@ -183,20 +194,6 @@ def _unconstrained(gram, R, options):
 
 
 # ------------------------------------------------------------------------------ constraint model
-class _Rows:
-    """Growing set of inequality rows C x >= d (plus fixed equality rows E x = 0)."""
-
-    def __init__(self, nv):
-        self.C = np.zeros((0, nv))
-        self.d = np.zeros(0)
-        self.sample_done = set()       # Theorem 1 sample indices q already present
-
-    def add(self, C, d):
-        if len(d):
-            self.C = np.vstack([self.C, C])
-            self.d = np.concatenate([self.d, d])
-
-
 class _Layout:
     """Index maps and Theorem 1 data for x = [theta_0; ...; theta_{nc-1}]."""
 
@@ -252,81 +249,209 @@ class _Layout:
         return c.ravel()
 
 
-def _f_at(H, thetas):
-    """F(theta) (r, nc, nc) at arbitrary angles by direct sums (r small)."""
-    ph = np.exp(-1j * np.outer(thetas, np.arange(H.shape[0])))        # (r, m)
-    G = np.einsum('rk,kij->rij', ph, H)
-    return G + np.conj(np.swapaxes(G, 1, 2))
+def _scale_of(H):
+    """Size of F's coefficients, 2 sum_k ||H_k||_F: the scale of round-off in F."""
+    return 2.0 * float(np.sum(np.sqrt(np.sum(H ** 2, axis=(1, 2))))) + 1e-300
 
 
-def _cut_rows(lay, H, Gamma, rows, options):
-    """New violated rows (C, d): Theorem 1 samples, dense-grid minima, Gamma PSD."""
-    eps = options.eps
-    C, d = [], []
-    # Theorem 1's sampled constraints, enforced to solver tolerance.
-    thq, Fq = fir_hermitian(H, options.grid_M)
-    lam_q = _lam_min(Fq)
-    tol_q = max(1e-9, 1e-6 * eps)
-    for q in np.flatnonzero(lam_q < eps - tol_q):
-        if lay.nc == 1 and q in rows.sample_done:
-            continue
-        w, V = np.linalg.eigh(Fq[q])
-        C.append(lay.f_cut(thq[q], V[:, 0].astype(complex)))
-        d.append(eps)
-        rows.sample_done.add(int(q))
-    # Dense grid: local minima of lambda_min below a slightly relaxed eps (relaxed so a cut that
-    # is already active at the solver's tolerance does not reappear).
-    th, F = fir_hermitian(H, options.certificate_grid)
-    lam = _lam_min(F)
-    idx = local_minima(th, lam)
-    idx = idx[lam[idx] < _DENSE_CUT_FRACTION * eps - 1e-14][:options.max_cuts_per_round]
-    if len(idx):
-        angles = refine_minima(th, lam, idx)
-        for a, Fa in zip(angles, _f_at(H, angles)):
-            w, V = np.linalg.eigh(Fa)
-            C.append(lay.f_cut(a, V[:, 0]))
-            d.append(eps)
-    if lay.nc > 1:
-        w, V = np.linalg.eigh(0.5 * (Gamma + Gamma.T))
-        scale = max(1.0, float(np.max(np.abs(w))))
-        for i in np.flatnonzero(w < -1e-10 * scale):
-            C.append(lay.gamma_cut(V[:, i]))
-            d.append(0.0)
-    C = np.array(C).reshape(-1, lay.nv)
-    return C, np.array(d, float)
+class _Cuts:
+    """Violated rows c'x >= d of Theorem 1 at the current iterate x.
+
+    Kinds: box bounds (only for engines that keep them implicit), Gamma PSD, Theorem 1's sampled
+    rows F(q pi / M) >= eps I, and cuts at the minima of lambda_min F between samples.
+    """
+
+    def __init__(self, lay, options, implicit_box):
+        self.lay, self.options = lay, options
+        self.implicit_box = implicit_box
+        self.box_seen = set()
+        self.sample_seen = set()          # SISO: a sampled row, once in, is never violated again
+        self.n_search = int(2 ** np.ceil(np.log2(options.search_factor * lay.m)))
+        self.n_search = max(self.n_search, 2 * options.grid_M)
+
+    def violated(self, x, H, G):
+        """(C, d) of all violated rows of every kind (empty when none)."""
+        tol_f = self.options.eps * _VIOLATION_FRACTION + 1e-12 * _scale_of(H)
+        # Theorem 1's own sampled rows are met to solver accuracy, the cuts between them to a
+        # fraction of eps (the certificate needs F >= 0 there, not F >= eps).
+        tol_q = max(1e-9, 1e-6 * self.options.eps) + 1e-12 * _scale_of(H)
+        parts = [self._box(x), self._gamma(G), self._samples(H, tol_q), self._search(H, tol_f)]
+        return np.vstack([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+    def _box(self, x):
+        lay = self.lay
+        if not self.implicit_box:
+            return np.zeros((0, lay.nv)), np.zeros(0)
+        tol = 1e-10 * np.maximum(1.0, np.abs(np.where(np.isfinite(lay.ub), lay.ub, 0.0)))
+        hits = [(j, -1.0, lay.ub[j]) for j in np.flatnonzero(x > lay.ub + tol)]
+        hits += [(j, 1.0, lay.lb[j]) for j in np.flatnonzero(x < lay.lb - tol)]
+        hits = [h for h in hits if (h[0], h[1]) not in self.box_seen]
+        C = np.zeros((len(hits), lay.nv))
+        for r, (j, sign, _) in enumerate(hits):
+            C[r, j] = sign
+            self.box_seen.add((j, sign))
+        return C, np.array([s * b for _, s, b in hits], float)
+
+    def _gamma(self, G):
+        lay = self.lay
+        if lay.nc == 1:
+            return np.zeros((0, lay.nv)), np.zeros(0)      # g >= 0 is a box bound
+        w, V = np.linalg.eigh(0.5 * (G + G.T))
+        neg = np.flatnonzero(w < -1e-12 * max(1.0, float(np.max(np.abs(w)))))
+        return np.array([lay.gamma_cut(V[:, i]) for i in neg]).reshape(-1, lay.nv), np.zeros(len(neg))
+
+    def _samples(self, H, tol_f):
+        M, eps = self.options.grid_M, self.options.eps
+        thq, Fq = fir_hermitian(H, M)
+        lam = _lam_min(Fq)
+        if self.lay.nc == 1:
+            # SISO rows are exact: once in, a sampled row holds at every later iterate.
+            q = np.array([i for i in np.flatnonzero(lam < eps - tol_f) if i not in self.sample_seen], int)
+            self.sample_seen.update(int(i) for i in q)
+        else:
+            # MIMO eigenvector cuts are tangent planes: cut the worst local minima only, the
+            # others move with them (all samples are re-checked every round).
+            q = local_minima(thq, lam)
+            q = q[lam[q] < eps - tol_f][:self.options.max_cuts_per_round]
+        return self._f_rows(thq[q], Fq[q], np.full(len(q), eps))
+
+    def _search(self, H, tol_f):
+        """Cuts at the minima of lambda_min F between the search-grid points.
+
+        A grid minimum above eps can hide a dip below it: within half a step h/2 of the grid
+        point, F can fall by up to about L2 h^2 / 8 (L2 = 2 sum k^2 ||H_k||, as in the
+        certificate), so every local minimum below eps + that slack is refined on the exact F.
+        """
+        eps, cap = self.options.eps, self.options.max_cuts_per_round
+        th, F = fir_hermitian(H, self.n_search)
+        lam = _lam_min(F)
+        k = np.arange(H.shape[0], dtype=float)
+        slack = 2.0 * np.sum(k ** 2 * np.linalg.norm(H, ord=2, axis=(1, 2))) * (th[1] - th[0]) ** 2 / 8.0
+        idx = local_minima(th, lam)
+        idx = idx[lam[idx] < eps + slack][:4 * cap]
+        if not len(idx):
+            return np.zeros((0, self.lay.nv)), np.zeros(0)
+        angles, la, Fa = newton_refine(H, th[np.maximum(idx - 1, 0)], th[np.minimum(idx + 1, len(th) - 1)])
+        keep = np.flatnonzero(la < eps - tol_f)
+        keep = keep[np.argsort(la[keep], kind='stable')][:cap]
+        return self._f_rows(angles[keep], Fa[keep], np.full(len(keep), eps))
+
+    def at_angles(self, H, angles, margin):
+        """Rows F(theta) >= margin at the given angles (after a failed certificate)."""
+        Fa = direct_hermitian(H, np.asarray(angles, float), derivative=False)
+        return self._f_rows(np.asarray(angles, float), Fa, np.full(len(angles), margin))
+
+    def _f_rows(self, angles, Fa, d):
+        lay = self.lay
+        if not len(angles):
+            return np.zeros((0, lay.nv)), np.zeros(0)
+        if lay.nc == 1:
+            C = np.zeros((len(angles), lay.nv))
+            C[:, :lay.m] = 2.0 * np.cos(np.outer(angles, np.arange(lay.m)))
+            return C, d
+        # One cut per eigenvalue below the row's level (a tangent plane of lambda_j at v_j).
+        w, V = np.linalg.eigh(Fa)
+        C, dd = [], []
+        for a, wa, Va, da in zip(angles, w, V, d):
+            for j in np.flatnonzero(wa < da)[:lay.nc] if wa[0] < da else [0]:
+                C.append(lay.f_cut(a, Va[:, j]))
+                dd.append(da)
+        return np.array(C).reshape(-1, lay.nv), np.array(dd, float)
 
 
-def _initial_rows(lay, options):
-    """SISO: Theorem 1's M + 1 sampled rows up front (the exchange loop adds the rest)."""
-    rows = _Rows(lay.nv)
-    if lay.nc == 1:
-        thq = np.linspace(0.0, np.pi, options.grid_M + 1)
-        C = np.zeros((len(thq), lay.nv))
-        C[:, :lay.m] = 2.0 * np.cos(np.outer(thq, np.arange(lay.m)))
-        rows.add(C, np.full(len(thq), options.eps))
-        rows.sample_done.update(range(len(thq)))
-    return rows
+def _lam_derivatives(H, thetas):
+    """lambda_min F, its first and second derivative in theta, and F, at each angle.
+
+    The phases e^{-jk theta} come from a running product along k (one complex multiply per
+    term, error O(k u): fine for locating minima; the certificate uses exact direct sums).
+    Derivatives of the smallest eigenvalue (simple, eigenvector v_0): lambda' = v_0^H F' v_0,
+    lambda'' = v_0^H F'' v_0 + 2 sum_{j>0} |v_j^H F' v_0|^2 / (lambda_0 - lambda_j).
+
+    Returns
+    -------
+    lam, dlam, d2lam : (r,) ndarray. F : (r, nc, nc) ndarray.
+    """
+    m, nc, _ = H.shape
+    k = np.arange(m, dtype=float)
+    ph = np.empty((len(thetas), m), complex)
+    ph[:, 0] = 1.0
+    ph[:, 1:] = np.exp(-1j * thetas)[:, None]
+    ph = np.cumprod(ph, axis=1)
+    Hf = H.reshape(m, nc * nc)
+    G = (ph @ np.stack([Hf, -1j * k[:, None] * Hf, -(k ** 2)[:, None] * Hf], axis=1).reshape(m, -1))
+    G = G.reshape(len(thetas), 3, nc, nc)
+    F, F1, F2 = (G[:, i] + np.conj(np.swapaxes(G[:, i], 1, 2)) for i in range(3))
+    if nc == 1:
+        return F[:, 0, 0].real, F1[:, 0, 0].real, F2[:, 0, 0].real, F.real
+    w, V = np.linalg.eigh(F)
+    v0 = V[:, :, 0]
+    a1 = np.einsum('ri,rij,rjk->rk', np.conj(v0), F1, V)          # v_0^H F' v_j
+    gap = np.minimum(w[:, :1] - w[:, 1:], -1e-300)
+    d2 = np.einsum('ri,rij,rj->r', np.conj(v0), F2, v0).real + 2.0 * np.sum(np.abs(a1[:, 1:]) ** 2 / gap, axis=1)
+    return w[:, 0], a1[:, 0].real, d2, F
 
 
-# ----------------------------------------------------------------------------------- solvers
+def newton_refine(H, lo, hi, steps=_NEWTON_STEPS):
+    """Safeguarded Newton minimisation of lambda_min F(theta) inside each bracket [lo_i, hi_i].
+
+    Vectorised over brackets; a step is taken only where the curvature is positive and is
+    clipped to the bracket; the best point seen is returned.
+
+    Parameters
+    ----------
+    H : (m, nc, nc) ndarray.
+    lo, hi : (r,) ndarray [rad]. Brackets, each around one search-grid minimum.
+
+    Returns
+    -------
+    theta : (r,) ndarray [rad]. lam : (r,) ndarray. F : (r, nc, nc) ndarray at theta.
+    """
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    t = 0.5 * (lo + hi)
+    best_t, best_l, best_F = t, None, None
+    for _ in range(steps + 1):
+        lam, d1, d2, F = _lam_derivatives(H, t)
+        if best_l is None:
+            best_t, best_l, best_F = t.copy(), lam, F
+        else:
+            better = lam < best_l
+            best_t = np.where(better, t, best_t)
+            best_l = np.where(better, lam, best_l)
+            best_F = np.where(better[:, None, None], F, best_F)
+        step = np.where(d2 > 0, -d1 / np.where(d2 > 0, d2, 1.0), np.sign(-d1) * (hi - lo) / 4)
+        t = np.clip(t + step, lo, hi)
+    return best_t, best_l, best_F
+
+
+# ----------------------------------------------------------------------------------- engines
 class _PrimalEngine:
     """One QP per round on a backend: all box bounds explicit, rows appended, warm started."""
 
-    def __init__(self, lay, Pb, qv, options):
+    implicit_box = False
+
+    def __init__(self, lay, R, b, options):
         self.lay, self.options = lay, options
-        self.P = sla.block_diag(*([Pb] * lay.nc))
-        self.q = qv
+        self.P = sla.block_diag(*([R] * lay.nc))
+        self.q = -b.ravel()
+        self.C = np.zeros((0, lay.nv))
+        self.d = np.zeros(0)
         self.prev = None
         self.n_constraints = 0
 
-    def solve(self, rows):
+    def add(self, C, d):
+        scale = np.maximum(np.linalg.norm(C, axis=1), 1e-300)    # unit rows: scale-free tolerances
+        self.C = np.vstack([self.C, C / scale[:, None]])
+        self.d = np.concatenate([self.d, d / scale])
+
+    def solve(self):
         lay = self.lay
-        A = np.vstack([lay.E, rows.C])
+        A = np.vstack([lay.E, self.C])
         ne = lay.E.shape[0]
-        l = np.concatenate([np.zeros(ne), rows.d])
-        u = np.concatenate([np.zeros(ne), np.full(len(rows.d), np.inf)])
-        qp = QP(self.P, self.q, A, l, u, lb=lay.lb, ub=lay.ub)
-        res = solve_qp(qp, self.options.solver, warm_start=self.prev, tol=self.options.tol)
+        lo = np.concatenate([np.zeros(ne), self.d])
+        up = np.concatenate([np.zeros(ne), np.full(len(self.d), np.inf)])
+        qp = QP(self.P, self.q, A, lo, up, lb=lay.lb, ub=lay.ub)
+        res = solve_qp(qp, self.options.solver, warm_start=self.prev, tol=self.options.tol,
+                       time_limit=self.options.time_limit)
         self.n_constraints = qp.n_rows + int(np.sum(np.isfinite(lay.lb) | np.isfinite(lay.ub)))
         if not res.ok:
             return None, res.status
@@ -335,89 +460,61 @@ class _PrimalEngine:
 
 
 class _DualEngine:
-    """Cutting planes through the dual: P = blockdiag(Pb) factored once, box rows added lazily.
+    """Exchange method through its small dual; P = blockdiag(R) factored once (R = L L').
 
-    For rows C x >= d (multipliers lam >= 0) and E x = 0 (free), x(lam) = x_u + P^-1 C' lam with
-    x_u = -P^-1 q, and lam minimises 0.5 lam' W lam - lam' (d - C x_u), W = C P^-1 C' = Z'Z with
-    Z = L^-1 C' (Pb = L L'). Only rows ever found violated enter, so W stays small.
+    With y = L' x (block-wise) the cost is 0.5 ||y - y0||^2 + const, y0 = L^-1 b, and a row
+    c'x >= d reads z'y >= d with z = L^-1 c (computed once per row, only for new rows; each row
+    is scaled to ||z|| = 1). DAQP, a dual active-set method, then works on the dual of this
+    identity-Hessian QP: min 0.5 lam' W lam + f' lam over lam >= 0 (free for the Gamma symmetry
+    rows), W = Z'Z, f = Z'y0 - d, restricted to its working set, and returns
+    y = y0 + Z lam, x = L^-T y. Warm starts keep the previous working set.
     """
 
-    def __init__(self, lay, Pb, qv, options):
+    implicit_box = True
+
+    def __init__(self, lay, R, b, options):
         self.lay, self.options = lay, options
-        self.L = _cholesky(Pb)
-        self.x_u = -self._pinv(qv)
+        self.L = _cholesky(R)
+        self.y0 = self._l_solve(b.ravel()[:, None])[:, 0]
         self.Z = np.zeros((lay.nv, 0))
-        self.C = np.zeros((0, lay.nv))
         self.d = np.zeros(0)
         self.free = np.zeros(0, bool)
-        self.n_rows_seen = 0
-        self.box = set()
-        self.lam = np.zeros(0)
-        self._append(lay.E, np.zeros(lay.E.shape[0]), free=True)
+        self.prev = None
         self.n_constraints = 0
+        self._append(lay.E, np.zeros(lay.E.shape[0]), free=True)
 
-    def _lsolve(self, X):
-        """Block-wise L^-1 X for X (nv, r)."""
+    def _blocks(self, X):
         p = self.lay.p
-        return np.vstack([sla.solve_triangular(self.L, X[i * p:(i + 1) * p], lower=True)
-                          for i in range(self.lay.nc)])
+        return [X[i * p:(i + 1) * p] for i in range(self.lay.nc)]
 
-    def _pinv(self, v):
-        p = self.lay.p
-        return np.concatenate([sla.cho_solve((self.L, True), v[i * p:(i + 1) * p])
-                               for i in range(self.lay.nc)])
+    def _l_solve(self, X, trans='N'):
+        """Block-wise L^-1 X (or L^-T X), X (nv, r)."""
+        return np.vstack([sla.solve_triangular(self.L, blk, lower=True, trans=trans, check_finite=False)
+                          for blk in self._blocks(X)])
 
     def _append(self, C, d, free=False):
         if not len(d):
             return
-        self.C = np.vstack([self.C, C])
-        self.d = np.concatenate([self.d, d])
+        Zn = self._l_solve(np.ascontiguousarray(C.T))
+        s = 1.0 / np.maximum(np.linalg.norm(Zn, axis=0), 1e-300)
+        self.Z = np.hstack([self.Z, Zn * s])
+        self.d = np.concatenate([self.d, d * s])
         self.free = np.concatenate([self.free, np.full(len(d), free)])
-        self.Z = np.hstack([self.Z, self._lsolve(C.T)])
-        self.lam = np.concatenate([self.lam, np.zeros(len(d))])
 
-    def _box_rows(self, x):
-        lay = self.lay
-        tol = 1e-9 * np.maximum(1.0, np.abs(lay.ub))
-        up = np.flatnonzero(x > lay.ub + tol)
-        lo = np.flatnonzero(x < lay.lb - tol)
-        C, d = [], []
-        for j, sign, bound in [(j, -1.0, lay.ub[j]) for j in up] + [(j, 1.0, lay.lb[j]) for j in lo]:
-            if (j, sign) in self.box:
-                continue
-            self.box.add((j, sign))
-            r = np.zeros(lay.nv)
-            r[j] = sign
-            C.append(r)
-            d.append(sign * bound)
-        return np.array(C).reshape(-1, lay.nv), np.array(d)
+    def add(self, C, d):
+        self._append(C, d)
 
-    def _dual_solve(self):
-        W = self.Z.T @ self.Z
-        W[np.diag_indices_from(W)] += 1e-13 * max(1.0, float(np.max(np.diag(W), initial=1.0)))
-        f = -(self.d - self.C @ self.x_u)
-        lb = np.where(self.free, -np.inf, 0.0)
-        res = solve_qp(QP(W, f, lb=lb, ub=np.full(len(f), np.inf)), self.options.solver,
-                       warm_start=self.lam, tol=self.options.tol)
-        if res.ok:
-            self.lam = np.where(self.free, res.x, np.maximum(res.x, 0.0))
-        return res
-
-    def solve(self, rows):
-        new = slice(self.n_rows_seen, len(rows.d))
-        self._append(rows.C[new], rows.d[new])
-        self.n_rows_seen = len(rows.d)
-        for _ in range(200):
-            res = self._dual_solve()
-            if not res.ok:
-                return None, res.status
-            x = self.x_u + self._pinv(self.C.T @ self.lam)
-            Cb, db = self._box_rows(x)
-            if not len(db):
-                break
-            self._append(Cb, db)
+    def solve(self):
+        nv = self.lay.nv
+        up = np.where(self.free, self.d, np.inf)
+        qp = QP(np.eye(nv), -self.y0, np.ascontiguousarray(self.Z.T), self.d, up)
+        res = solve_qp(qp, self.options.solver, warm_start=self.prev, tol=self.options.tol,
+                       time_limit=self.options.time_limit)
         self.n_constraints = len(self.d)
-        return x, res.status
+        if not res.ok:
+            return None, res.status
+        self.prev = res
+        return self._l_solve(res.x[:, None], trans='T')[:, 0], res.status
 
 
 def _cholesky(Pb):
@@ -435,44 +532,83 @@ def _cholesky(Pb):
 # ---------------------------------------------------------------------------------- passive loop
 def _passive(gram, R, options):
     lay = _Layout(gram, options)
-    method = options.method
-    if method == 'auto':
-        method = 'primal' if gram.nc == 1 else 'dual'
-    Pb = 2.0 * R / gram.n                       # 0.5 x'Px + q'x + uu/n = mean squared cost
-    qv = (-2.0 * gram.b / gram.n).ravel()
+    method = 'dual' if options.method == 'auto' else options.method
     timings = {'solve': 0.0, 'cuts': 0.0, 'certificate': 0.0}
     t0 = time.perf_counter()
-    engine = (_PrimalEngine if method == 'primal' else _DualEngine)(lay, Pb, qv, options)
-    rows = _initial_rows(lay, options)
+    engine = (_PrimalEngine if method == 'primal' else _DualEngine)(lay, R, gram.b, options)
+    cuts = _Cuts(lay, options, engine.implicit_box)
     timings['solve'] += time.perf_counter() - t0
-    status, x, rounds = 'not_certified', None, 0
+    state = _LoopState(options.eps)
+    x, cert, rounds = None, None, 0
     for rounds in range(1, options.max_rounds + 1):
         t0 = time.perf_counter()
-        x_new, qst = engine.solve(rows)
+        x_new, qst = engine.solve()
         t1 = time.perf_counter()
         timings['solve'] += t1 - t0
         if x_new is None:
-            status = f'solver_failed: {qst.value}'
+            state.status = f'solver_failed: {qst.value}'
             break
         x = x_new
-        H, G = _finalise(lay, x)
-        C, d = _cut_rows(lay, H, G, rows, options)
-        timings['cuts'] += time.perf_counter() - t1
+        H, G = lay.unpack(x)
+        C, d = cuts.violated(x, H, G)
         if not len(d):
-            break
-        rows.add(C, d)
+            # Nothing violated beyond tolerance: certify the projected controller.
+            Hf, Gf = _finalise(lay, x)
+            t2 = time.perf_counter()
+            cert, failing = certify_detail(Hf, Gf, options.certificate_grid)
+            timings['certificate'] += time.perf_counter() - t2
+            if cert.certified:
+                state.status = 'certified'
+                break
+            C, d = state.after_failed_certificate(cuts, Hf, cert, failing, options.max_cuts_per_round)
+            if state.stalled:
+                break
+        engine.add(C, d)
+        timings['cuts'] += time.perf_counter() - t1
+    else:
+        state.status = f'not_certified: no certificate after {options.max_rounds} rounds'
     if x is None:
         x = np.zeros(lay.nv)
     H, G = _finalise(lay, x)
-    t0 = time.perf_counter()
-    cert = _certify_escalating(H, G, options.certificate_grid)
-    timings['certificate'] = time.perf_counter() - t0
-    if cert.certified:
-        status = 'certified'
+    if cert is None or state.status != 'certified':
+        t2 = time.perf_counter()
+        cert = certify(H, G, options.certificate_grid)
+        timings['certificate'] += time.perf_counter() - t2
+    status = 'certified' if cert.certified else state.status
     return SynthesisResult(H=H, Gamma=G, certificate=cert,
                            objective=gram.cost(x.reshape(lay.nc, lay.p)), status=status,
                            rounds=rounds, n_constraints=engine.n_constraints, timings=timings,
                            solver=f'{options.solver}/{method}')
+
+
+class _LoopState:
+    """Status and the locally raised margin of the exchange loop after failed certificates."""
+
+    def __init__(self, eps):
+        self.eps = eps
+        self.margin = eps
+        self.status = 'not_certified'
+        self.stalled = False
+
+    def after_failed_certificate(self, cuts, H, cert, failing, max_cuts):
+        """Cuts F >= margin where the certificate failed, with the margin raised each time."""
+        if cert.gamma_min_eig < 0 or not cert.gamma_symmetric:
+            return self._stall('Gamma is not symmetric PSD after projection')
+        if not len(failing):
+            return self._stall(f'certificate bound {cert.bound:.3g} without failing intervals')
+        scale = _scale_of(H)
+        self.margin = max(_MARGIN_GROWTH * self.margin, self.eps + 2.0 * abs(cert.bound), 1e-9 * scale)
+        if self.margin > 1e-2 * scale:
+            return self._stall(f'certificate bound {cert.bound:.3g}; margin {self.margin:.3g} needed '
+                               f'is too large')
+        lam = _lam_min(direct_hermitian(H, failing, derivative=False))
+        pick = failing[np.argsort(lam, kind='stable')[:max_cuts]]
+        return cuts.at_angles(H, pick, self.margin)
+
+    def _stall(self, reason):
+        self.stalled = True
+        self.status = f'not_certified: {reason}'
+        return np.zeros((0, 0)), np.zeros(0)
 
 
 def _finalise(lay, x):
@@ -490,14 +626,3 @@ def _finalise(lay, x):
         G = (V * np.where(w < floor, floor, w)) @ V.T
         G = 0.5 * (G + G.T)
     return H, G
-
-
-def _certify_escalating(H, G, grid):
-    """certify on the given grid; when the grid values pass but the inter-grid bound does not,
-    retry on finer grids (the bound's remainder shrinks with the square of the step)."""
-    cert = None
-    for mult in _GRID_ESCALATION:
-        cert = certify(H, G, grid * mult)
-        if cert.certified or cert.min_eig_F <= 0:
-            break
-    return cert

@@ -1,0 +1,94 @@
+"""``ifir_experiment --ros``: the evaluation through the ROS graph (bridge + controller processes in
+lockstep) gives the embedded runner's numbers, for tracking runs and for an abort."""
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip('rclpy')
+
+from ifir_ros.core.files import ControllerSpec  # noqa: E402
+from ifir_ros.experiment.config import find_experiment  # noqa: E402
+from ifir_ros.experiment.ros_runner import abort_tick, evaluate_ros, graph_sections  # noqa: E402
+from ifir_ros.experiment.run import evaluate, load_setup, profile_tests  # noqa: E402
+from ifir_ros.experiment_cli import main  # noqa: E402
+
+
+def shortened_nominal(tmp_path):
+    """joint_nominal with 10 s of probing, order 20, one 1 s step and no measurement noise."""
+    with open(find_experiment('joint_nominal')) as f:
+        doc = yaml.safe_load(f)
+    doc['probe']['ros__parameters']['duration'] = 10.0
+    doc['trainer']['ros__parameters']['order'] = 20
+    doc['bridge']['ros__parameters']['dq_noise_std'] = 0.0
+    doc['experiment']['ros__parameters'].update(
+        profiles=['step'], step={'amplitude': 1.0, 't0': 0.2, 'duration': 1.0})
+    path = tmp_path / 'joint_nominal.yaml'
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def results(path, out, *flags):
+    assert main([str(path), '--out', str(out), '--quiet', *flags]) == 0
+    return json.loads((out / 'results.json').read_text())
+
+
+@pytest.mark.parametrize('attempt', [0, 1], ids=['first', 'again'])
+def test_ros_evaluation_gives_the_embedded_numbers(tmp_path, attempt):
+    path = shortened_nominal(tmp_path)
+    embedded = results(path, tmp_path / 'embedded')
+    ros = results(path, tmp_path / 'ros', '--ros')
+    (row_e,), (row_r,) = embedded['rows'], ros['rows']
+    assert row_r['stable'] == row_e['stable'] == {'pid': True, 'ifir': True, 'ifir_unconstrained': None}
+    for c in ('pid', 'ifir'):
+        assert 0 < row_e['nrmse'][c] < 1.0   # a real tracking run, not an empty or aborted one
+        assert row_r['nrmse'][c] == pytest.approx(row_e['nrmse'][c], abs=1e-9, rel=0)
+    assert row_r['improvement_pct'] == pytest.approx(row_e['improvement_pct'], abs=1e-6)
+    assert (tmp_path / 'ros' / 'report.md').exists() and (tmp_path / 'ros' / 'time_step.png').exists()
+
+
+def test_an_abort_through_the_graph_is_the_embedded_abort(tmp_path):
+    # H = [kp, -2 kp]: a non-passive iFIR whose loop diverges into the joint velocity limit.
+    setup = load_setup(str(shortened_nominal(tmp_path)))
+    spec = ControllerSpec(kind='ifir', ts=0.005, nc=1, order=2, H=np.array([[[5.0]], [[-10.0]]]),
+                          Gamma=np.array([[10.0]]), passivity={})
+    test = profile_tests(setup)[0]
+    ref = evaluate(setup, 'ifir_unconstrained', spec, test)
+    assert ref.error == 'joint_velocity_violation' and 0 < len(ref.y) < 1000
+    run = evaluate_ros(setup, 'ifir_unconstrained', spec, test, str(tmp_path))
+    assert run.error == ref.error and run.nrmse is None
+    # Cut at the same tick, with the same samples up to the abort.
+    assert len(run.y) == len(ref.y)
+    np.testing.assert_array_equal(run.y, ref.y)
+    np.testing.assert_array_equal(run.t, ref.t)
+    np.testing.assert_array_equal(run.r, ref.r)
+    np.testing.assert_array_equal(run.extra['tau_cmd'], ref.extra['tau_cmd'])
+
+
+def test_graph_sections_follow_the_evaluated_controller(tmp_path):
+    setup = load_setup(str(shortened_nominal(tmp_path)))
+    pid = ControllerSpec(kind='pid', ts=0.001, nc=1, kp=np.ones((1, 1)), ki=np.ones((1, 1)),
+                         kd=np.zeros((1, 1)))
+    s = graph_sections(setup, 'pid', pid, '/x/pid.yaml')
+    assert s['bridge']['time_mode'] == 'lockstep' and s['bridge']['lockstep_period_ticks'] == 1
+    assert s['bridge']['payload'] == setup.exp['eval.payload'] and s['bridge']['seed'] == setup.exp['seed']
+    assert s['bridge']['dq_noise_std'] == 0.0
+    c = s['controller']
+    assert (c['mode'], c['rate_hz'], c['controller_file']) == ('pid', 1000.0, '/x/pid.yaml')
+    assert c['reference_lockstep'] is True and c['allow_non_passive'] is False
+    ifir = ControllerSpec(kind='ifir', ts=0.005, nc=1, order=1, H=np.ones((1, 1, 1)), Gamma=np.ones((1, 1)))
+    s = graph_sections(setup, 'ifir_unconstrained', ifir, 'u.yaml')
+    assert s['bridge']['lockstep_period_ticks'] == 5 and s['controller']['rate_hz'] == 200.0
+    assert s['controller']['allow_non_passive'] is True
+
+
+def test_abort_tick_is_the_tick_before_the_first_braked_state():
+    effort = np.zeros((12, 7))
+    received = np.ones(12, bool)
+    effort[3:9] = 0.5          # tick 0..2: nothing commanded yet; 3..8 moving; 9..: braked
+    assert abort_tick(effort, received, last=11) == 8
+    received[9] = False        # the first braked state not recorded: the next one still tells
+    assert abort_tick(effort, received, last=11) == 8
+    effort[9:] = 0.5           # no braked state: the abort was at the end of the recording
+    assert abort_tick(effort, received, last=11) == 11

@@ -6,7 +6,7 @@ bridge:
     lockstep_period_ticks: 5
     payload: none
     pose: cartesian_train
-    dq_noise_std: 0.005            # rad/s, white (recorded choice, see experiment.notes)
+    dq_noise_std: 0.0005           # rad/s, white, as the joint experiments (see experiment.notes)
     seed: 0
 
 probe:
@@ -24,7 +24,7 @@ trainer:
     ts: 0.005
     order: 200
     reference_model: {kind: first_order, tau: 0.05}
-    passivity: {enforce: true, eps: 1.0e-3, grid_M: 400, rho0: 10000.0, rho: 0.995}
+    passivity: {enforce: true, eps: 1.0, grid_M: 400, rho0: 10000.0, rho: 0.995}   # eps in N s/m
     baselines: [pid]
     pid: {ts: 0.001, fit_ts: 0.005}   # runs at 1 kHz; gains fitted on the 200 Hz data (rate-free gains)
 
@@ -49,3 +49,9 @@ experiment:
     direction: [1.0, 1.0, 1.0]
     bode: {frequencies: [2.0, 4.0, 8.0, 12.0, 20.0, 30.0], amplitude: 0.1, periods: 3, settle: 1.0}
     # The paper reports this case qualitatively only (Fig. "MIMO away from the training configuration").
+    notes:
+      - "No payload; pose cartesian_train (and cartesian_offset, 0.15 m or more away, for the operating-point test)."
+      - "Probing: PD tracking of the paper's multisine along the six icosahedron axes (evenly spread lines), 10 s each, within a 0.1 m diameter."
+      - "Measurement noise: white 0.0005 rad/s on dq, as the joint experiments; libfranka's rate limiter on (its default)."
+      - "PID: 3x3 symmetric PSD gains (diagonal for SISO per axis), fitted on the 200 Hz data and run at 1 kHz."
+      - "Orientation and null space held by a passive PD/damping task in both controllers (runtime/controller.py pose_task_torque)."

@@ -210,3 +210,37 @@ def test_zero_eps_terminates_with_certificate_or_reason(siso):
     assert res.certificate.certified == (res.status == 'certified')
     if res.certificate.certified:
         assert min_eig_grid(res.H, 2 ** 18)[1].min() >= 0.0
+
+
+def _closed_loop_step(controller, plant, n=400):
+    """Step response of the discrete loop y = P(u), u = C(r - y); P strictly proper (ZOH model)."""
+    b, a = plant
+    b, a = np.asarray(b, float) / a[0], np.asarray(a, float) / a[0]
+    nb = len(b)
+    y = np.zeros(n)
+    u = np.zeros(n)
+    for t in range(n):
+        # y(t) from past u and y only (b[0] == 0: strictly proper)
+        y[t] = sum(b[k] * u[t - k] for k in range(1, nb) if t - k >= 0) - \
+            sum(a[k] * y[t - k] for k in range(1, len(a)) if t - k >= 0)
+        u[t] = float(np.ravel(controller.step(1.0 - y[t]))[0])
+    return y
+
+
+def test_passive_ifir_tracks_the_reference_better_than_the_vrft_pid():
+    """On a flexible plant probed broadband, the extra freedom of the passive iFIR pays off.
+
+    Measured: m = 120 gives NRMSE 0.033 against the VRFT PID's 0.044 (m = 30: 0.042, m = 10: 0.041).
+    """
+    from ifir_ros.core.ifir import IFIRController
+    from ifir_ros.core.metrics import nrmse
+    from ifir_ros.core.pid import PIDController
+    from ifir_ros.core.pid_vrft import synthesize_pid
+    g, e, u, plant = vrft_data(m=120)
+    ifir = synthesize_ifir(g, SynthesisOptions(eps=1e-3, grid_M=200))
+    assert ifir.certificate.certified
+    pid = synthesize_pid(u, e, TS)
+    target = sig.lfilter([0.0, 1 - np.exp(-TS / 0.05)], [1.0, -np.exp(-TS / 0.05)], np.ones(400))
+    y_ifir = _closed_loop_step(IFIRController(ifir.H, ifir.Gamma, TS), plant)
+    y_pid = _closed_loop_step(PIDController(pid.kp, pid.ki, pid.kd, TS), plant)
+    assert nrmse(y_ifir, target) < 0.85 * nrmse(y_pid, target)

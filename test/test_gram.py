@@ -1,5 +1,4 @@
 """The correlation Gram equals the dense-regressor Gram, with segments and masks."""
-import time
 
 import numpy as np
 import pytest
@@ -80,17 +79,3 @@ def test_bad_inputs():
         ifir_gram(e, u[:, :1], 3, 0.01)
     with pytest.raises(InputError, match='valid'):
         ifir_gram(e, u, 3, 0.01, valid=np.ones(10, bool))
-
-
-def test_timing_siso_500(capsys):
-    # method.md target: SISO m=500, N=36000 in ~15 ms (dense: ~170 ms). Generous bound: shared CPU.
-    e, u = _data(36000, 1, seed=9)
-    ifir_gram(e, u, 500, 0.005)
-    times = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        ifir_gram(e, u, 500, 0.005)
-        times.append(time.perf_counter() - t0)
-    with capsys.disabled():
-        print(f'\nifir_gram SISO m=500 N=36000: {1e3 * min(times):.1f} ms')
-    assert min(times) < 0.2

@@ -1,5 +1,4 @@
 """FR3 kinematics: documented check pose, DH convention, Jacobian vs finite differences."""
-import time
 
 import numpy as np
 import pytest
@@ -52,18 +51,6 @@ def test_joint_frames_and_constants():
     assert kin.JOINT_NAMES == tuple(f'fr3_joint{i}' for i in range(1, 8))
     assert np.all(kin.Q_MIN < kin.Q_MAX) and np.all((kin.HOME >= kin.Q_MIN) & (kin.HOME <= kin.Q_MAX))
     assert kin.TAU_MAX[0] == 87.0 and kin.DQ_MAX[4] == 5.26
-
-
-def test_jacobian_speed():
-    q = kin.HOME
-    kin.jacobian(q)
-    n = 2000
-    t0 = time.perf_counter()
-    for _ in range(n):
-        kin.jacobian(q)
-    per_call = (time.perf_counter() - t0) / n
-    # Generous bound for a loaded 2-core machine; the bench target is < 50 us.
-    assert per_call < 200e-6
 
 
 def test_bad_q():

@@ -10,8 +10,10 @@ pytest.importorskip('rclpy')
 
 from ifir_ros.core.files import ControllerSpec  # noqa: E402
 from ifir_ros.experiment.config import find_experiment  # noqa: E402
-from ifir_ros.experiment.ros_runner import abort_tick, evaluate_ros, graph_sections  # noqa: E402
-from ifir_ros.experiment.run import evaluate, load_setup, profile_tests  # noqa: E402
+from ifir_ros.experiment import ros_runner  # noqa: E402
+from ifir_ros.experiment.ros_runner import (abort_tick, evaluate_ros, graph_sections,  # noqa: E402
+                                            run_experiment_ros)
+from ifir_ros.experiment.run import evaluate, load_setup, profile_tests, run_experiment  # noqa: E402
 from ifir_ros.experiment_cli import main  # noqa: E402
 
 
@@ -27,6 +29,68 @@ def shortened_nominal(tmp_path):
     path = tmp_path / 'joint_nominal.yaml'
     path.write_text(yaml.safe_dump(doc))
     return path
+
+
+def shortened_noisy(tmp_path):
+    """joint_nominal shortened as above but with its measurement noise (dq_noise_std 0.0005) and a
+    0.5 s step plus one 30 rad/s sine: four graph runs, so later ones start ahead (look-ahead), and
+    a reference that is not zero at the first ticks (a wrong tick-P reference shows)."""
+    path = shortened_nominal(tmp_path)
+    doc = yaml.safe_load(path.read_text())
+    doc['bridge']['ros__parameters']['dq_noise_std'] = 0.0005
+    doc['experiment']['ros__parameters'].update(
+        profiles=['step', 'bode'], step={'amplitude': 1.0, 't0': 0.2, 'duration': 0.5},
+        bode={'frequencies': [30.0], 'amplitude': 1.0, 'periods': 1, 'settle': 0.2})
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+@pytest.fixture(scope='module')
+def noisy(tmp_path_factory):
+    """(setup, training cache, embedded outcome) of the noisy shortened experiment."""
+    tmp = tmp_path_factory.mktemp('noisy')
+    setup = load_setup(str(shortened_noisy(tmp)))
+    cache = {}
+    return setup, cache, run_experiment(setup, str(tmp / 'embedded'), say=lambda line: None, cache=cache)
+
+
+def assert_same_runs(ros_runs, embedded_runs):
+    assert [(r.controller, r.profile, r.w) for r in ros_runs] == \
+        [(r.controller, r.profile, r.w) for r in embedded_runs]
+    for r, e in zip(ros_runs, embedded_runs):
+        where = f'{e.controller} {e.profile} w={e.w}'
+        assert e.error is None and r.error is None, where
+        assert r.y.shape == e.y.shape, where
+        np.testing.assert_allclose(r.y, e.y, rtol=0, atol=1e-12, err_msg=where)
+        np.testing.assert_array_equal(r.r, e.r, err_msg=where)
+        np.testing.assert_array_equal(r.extra['tau_cmd'], e.extra['tau_cmd'], err_msg=where)
+
+
+def test_noisy_ros_evaluation_is_the_embedded_run_in_every_run(noisy, tmp_path):
+    setup, cache, embedded = noisy
+    assert len(embedded.runs) == 4 and np.std(np.diff(embedded.runs[0].y[:150, 0])) > 1e-4  # noisy
+    ros = run_experiment_ros(setup, str(tmp_path), say=lambda line: None, cache=cache)
+    assert_same_runs(ros.runs, embedded.runs)
+
+
+def test_a_late_copy_of_a_reference_changes_nothing(noisy, tmp_path, monkeypatch):
+    # After each boundary's reference the previous boundary's goes out again (as a re-sent copy
+    # that arrives late would): it must neither open the next tick's gate nor stand in its place.
+    # Before the fix the copy of boundary 0 (stamp 0 = "unstamped") did both, from tick 1 on.
+    setup, cache, embedded = noisy
+    publish = ros_runner._Session._publish_reference
+
+    def with_late_copy(session, stamp, r):
+        publish(session, stamp, r)
+        previous = getattr(session, 'previous_reference', None)
+        if previous is not None:
+            publish(session, *previous)
+        session.previous_reference = (stamp, r)
+    monkeypatch.setattr(ros_runner._Session, '_publish_reference', with_late_copy)
+    specs = cache[next(iter(cache))][1]
+    bode = profile_tests(setup)[1]
+    runs = [evaluate_ros(setup, name, specs[name], bode, str(tmp_path)) for name in ('pid', 'ifir')]
+    assert_same_runs(runs, embedded.runs[2:])
 
 
 def results(path, out, *flags):

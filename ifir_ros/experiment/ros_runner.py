@@ -14,7 +14,12 @@ b (the bridge's published time is b ms; its state b is the embedded runner's sam
 
 * on the state of each period boundary b (b % P == 0, b < n) this process publishes the
   reference r_grid[b + 1] stamped with that state's time (the controller's ``reference_lockstep``
-  waits for it; the embedded runner reads the 1 kHz grid at the simulator time b + 1 ms);
+  waits for it; the embedded runner reads the 1 kHz grid at the simulator time b + 1 ms), exactly
+  once and only after the reference publisher has matched the controller's subscription and the
+  command subscription the controller's publisher (reliable QoS then delivers it). A second copy
+  could reach the controller after the tick it was meant for and stand as the next tick's
+  reference; boundary 0 is stamped 1 ns after the state because the controller reads a zero stamp
+  as "unstamped" (good for whichever tick comes next), which made such a copy open tick P's gate;
 * the controller ticks and commands, the bridge advances P ticks and publishes them;
 * states 1..n are recorded (n = duration / 1 ms); an abort arrives on ``franka/error``.
 
@@ -22,7 +27,6 @@ The result is the same `run.Run` as `run.evaluate` (1 kHz t, r, target, y, error
 `report.write_report` works unchanged and, without measurement noise, the numbers agree bit for bit.
 """
 import itertools
-import math
 import os
 import signal
 import subprocess
@@ -46,12 +50,12 @@ __all__ = ['run_experiment_ros', 'evaluate_ros', 'GraphRun', 'graph_sections', '
 
 _START_TIMEOUT = 60.0   # [s] wall: node start-up (imports, MJCF compile, certificate) until state 0
 _STALL_TIMEOUT = 20.0   # [s] wall: no new state for this long during a run means the graph hangs
-_RESEND = 0.25         # [s] wall: a boundary's reference is re-sent at most this often
 _ERROR_GRACE = 0.1      # [s] wall: after the last state, wait this long for a late franka/error
 _STOP_GRACE = 5.0      # [s] wall: SIGINT -> SIGKILL, as the launcher
 _ATTEMPTS = 3          # runs of one evaluation when its domain turned out to be shared
 _LOG_TAIL = 1500        # characters of a node's log quoted when the graph fails
 _DOMAINS = itertools.count()
+_SESSIONS = itertools.count()   # rcl keys a process's rosout publishers by node name: one name per run
 
 
 class GraphError(IfirError, RuntimeError):
@@ -166,7 +170,7 @@ class _Session:
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
-        self.node = rclpy.create_node('ifir_experiment', context=self.context)
+        self.node = rclpy.create_node(f'ifir_experiment_{next(_SESSIONS)}', context=self.context)
         self.executor = _executor(rclpy, self.context)
         self.executor.add_node(self.node)
         self.r_grid, self.n, self.P = r_grid, n, period_ticks
@@ -175,15 +179,17 @@ class _Session:
         self.commands = []
         self.error = None
         self.first_command_wall = None
-        self._sent = {}         # boundary tick -> wall time its reference was last sent
+        self._sent = set()      # boundary ticks whose reference went out (each exactly once)
+        self._due = []          # (tick, (sec, nanosec)) boundaries waiting for the match
+        self._matched = False
         self.last = -1          # highest tick recorded
         self.last_wall = time.monotonic()
         self._make_reference_publisher(setup)
         deep = QoSProfile(depth=1000, reliability=STATE_QOS.reliability)
         self.node.create_subscription(String, 'franka/error', self._on_error, LATCHED_QOS)
         self.node.create_subscription(JointState, 'franka/joint_states', self._on_state, deep)
-        self.node.create_subscription(Float64MultiArray, 'effort_controller/commands',
-                                      self._on_command, QoSProfile(depth=1000,
+        self.cmd_sub = self.node.create_subscription(Float64MultiArray, 'effort_controller/commands',
+                                                     self._on_command, QoSProfile(depth=1000,
                                                                    reliability=COMMAND_QOS.reliability))
 
     def _make_reference_publisher(self, setup):
@@ -221,24 +227,30 @@ class _Session:
             self.received[b] = True
             self.last = max(self.last, b)
             self.last_wall = time.monotonic()
-        # Repeated boundary states (the bridge re-sends while it waits) get the reference again:
-        # the first one may have gone out before the controller's subscription was matched.
-        if b % self.P == 0 and b < self.n and not self._braked_seen() and self._resend_due(b):
-            self._publish_reference(msg.header.stamp, self.r_grid[min(b + 1, len(self.r_grid) - 1)])
+        # The bridge re-sends a state while it waits: each boundary is answered once only.
+        if b % self.P == 0 and b < self.n and b not in self._sent and not self._braked_seen():
+            self._sent.add(b)
+            stamp = msg.header.stamp
+            # A zero stamp means "unstamped" to the controller (see the module docstring).
+            self._due.append((b, (stamp.sec, stamp.nanosec or (1 if stamp.sec == 0 else 0))))
+        self.send_due()
+
+    def matched(self):
+        """Whether the controller's reference subscription and command publisher are matched."""
+        if not self._matched:
+            self._matched = (self.pub.get_subscription_count() > 0
+                             and self.cmd_sub.get_publisher_count() > 0)
+        return self._matched
+
+    def send_due(self):
+        """Publish the waiting boundary references once the graph is matched (else keep them)."""
+        if not self._due or not self.matched():
+            return
+        for b, stamp in self._due:
+            self._publish_reference(stamp, self.r_grid[min(b + 1, len(self.r_grid) - 1)])
             if b == 0:
                 self.last_wall = time.monotonic()
-
-    def _resend_due(self, b):
-        """Send a boundary's reference once, again only while its command is missing after a pause.
-
-        A copy that reaches the controller after the state of its next tick would stand in the
-        runtime as the newest reference; so queued copies of a re-sent state are not answered.
-        """
-        now = time.monotonic()
-        if len(self.commands) > b // self.P or now - self._sent.get(b, -math.inf) < _RESEND:
-            return False
-        self._sent[b] = now
-        return True
+        self._due = []
 
     def _braked_seen(self):
         """After an abort, drive only until one braked state shows where it happened."""
@@ -247,12 +259,12 @@ class _Session:
     def _publish_reference(self, stamp, r):
         out = self.ref_msg
         if self.kind == 'joint':
-            out.header.stamp = stamp
+            out.header.stamp.sec, out.header.stamp.nanosec = stamp
             out.velocity = r.tolist()
         else:
             twist = out if self.kind == 'twist' else out.twist
             if self.kind == 'twist_stamped':
-                out.header.stamp = stamp
+                out.header.stamp.sec, out.header.stamp.nanosec = stamp
             twist.linear.x, twist.linear.y, twist.linear.z = (float(v) for v in r)
         self.pub.publish(out)
 
@@ -265,6 +277,7 @@ class _Session:
         started = time.monotonic()
         while not self.finished():
             self.executor.spin_once(timeout_sec=0.05)
+            self.send_due()
             died = supervisor.dead()
             if died is not None:
                 raise GraphError(f'{died[0]} exited with code {died[1]} during the evaluation:\n'

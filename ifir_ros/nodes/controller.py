@@ -196,42 +196,44 @@ class ControllerNode(Node):
         if not self.lockstep:
             return time.monotonic()
         t = None if stamp is None else stamp_to_sec(stamp)
-        self._ref_unstamped = not t
-        if self._ref_unstamped:
+        if not t:
             # No stamp: it is the reference of the next tick, whenever its state arrives.
-            t = self._last_state_t or 0.0
-            self._ref_t = math.inf
-        else:
-            self._ref_t = t
+            return self._last_state_t or 0.0
         return t
 
-    def _reference(self, apply):
+    def _reference(self, stamp, t, apply):
         try:
             apply()
         except InputError as exc:
+            # Refused (e.g. older than the reference in force, a late copy): no side effects, so
+            # the lockstep gate keeps waiting for the reference of its own tick.
             self.get_logger().error(f'reference ignored: {exc}', throttle_duration_sec=1.0)
             return
         if self.lockstep:
+            unstamped = stamp is None or not stamp_to_sec(stamp)
+            self._ref_unstamped = unstamped
+            self._ref_t = math.inf if unstamped else t
             self._try_lockstep_tick()
 
     def on_joint_ref(self, msg):
         t = self._ref_time(msg.header.stamp)
-        self._reference(lambda: self.runtime.on_joint_reference(t, list(msg.name),
-                                                                np.array(msg.velocity)))
+        self._reference(msg.header.stamp, t, lambda: self.runtime.on_joint_reference(
+            t, list(msg.name), np.array(msg.velocity)))
 
     def on_joint_array_ref(self, msg):
         t = self._ref_time(None)
-        self._reference(lambda: self.runtime.on_joint_reference(t, None, np.array(msg.data)))
+        self._reference(None, t, lambda: self.runtime.on_joint_reference(t, None, np.array(msg.data)))
 
     def on_twist_stamped(self, msg):
         t = self._ref_time(msg.header.stamp)
         lin = msg.twist.linear
-        self._reference(lambda: self.runtime.on_twist_reference(t, [lin.x, lin.y, lin.z]))
+        self._reference(msg.header.stamp, t,
+                        lambda: self.runtime.on_twist_reference(t, [lin.x, lin.y, lin.z]))
 
     def on_twist(self, msg):
         t = self._ref_time(None)
         lin = msg.linear
-        self._reference(lambda: self.runtime.on_twist_reference(t, [lin.x, lin.y, lin.z]))
+        self._reference(None, t, lambda: self.runtime.on_twist_reference(t, [lin.x, lin.y, lin.z]))
 
     # ----------------------------------------------------------------- hot swap and parameters
     def on_update(self, msg):

@@ -190,8 +190,12 @@ def test_bridge_paused_then_controller_killed_and_restarted(tmp_path):
     from std_srvs.srv import Trigger
     from ifir_ros.nodes.common import DIAGNOSTICS_QOS, LATCHED_QOS
     save_controller(tmp_path / 'pi.yaml', _ifir(0.5, 5.0))
+    # command_timeout 0.3 s (not libfranka's 20 ms): what is tested is the pause and the kill, and
+    # on a loaded 2-core machine a controller process can be descheduled for more than 20 ms after
+    # the bridge resumes. The 20-tick abort itself is tested in-process, deterministically.
     params = ros.write_params(tmp_path / 'p.yaml', {
-        'bridge': {'time_mode': 'realtime', 'pose': 'joint_space', 'payload': 'none'},
+        'bridge': {'time_mode': 'realtime', 'pose': 'joint_space', 'payload': 'none',
+                   'command_timeout': 0.3},
         'controller': {'controller_file': str(tmp_path / 'pi.yaml'), 'diagnostics_period': 0.1}})
     graph = ros.Graph(tmp_path, params)
     diags, errors = [], []

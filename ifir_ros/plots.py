@@ -66,16 +66,18 @@ def bode_points_plot(path, w_model, model_response, points, title):
 
 
 def passivity_plot(path, curves, title):
-    """lambda_min F(theta) over [0, pi] per controller. ``curves``: {name: (theta, lam_min)}."""
+    """lambda_min F over frequency per controller. ``curves``: {name: (w [rad/s], lam_min)}.
+
+    Frequency rather than theta = w ts, because controllers at different rates share the plot.
+    """
     fig, ax = plt.subplots(figsize=(6.5, 3.5))
-    for name, (theta, lam) in curves.items():
-        ax.plot(theta, lam, color=COLOURS.get(name), lw=1.0, label=LABELS.get(name, name))
+    for name, (w, lam) in curves.items():
+        ax.semilogx(w[1:], lam[1:], color=COLOURS.get(name), lw=1.0, label=LABELS.get(name, name))
     ax.axhline(0.0, color='k', lw=0.8, ls='--')
-    ax.set_xlabel(r'$\theta$ [rad]')
+    ax.set_xlabel(r'frequency $\omega = \theta / T_s$ [rad/s], up to each Nyquist frequency')
     ax.set_ylabel(r'$\lambda_{min} F(\theta)$')
-    ax.set_xlim(0, np.pi)
     ax.set_title(title)
-    ax.grid(alpha=0.3)
+    ax.grid(alpha=0.3, which='both')
     ax.legend(fontsize=8)
     return _finish(fig, path)
 

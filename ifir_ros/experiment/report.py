@@ -188,7 +188,7 @@ def write_figures(outcome, out_dir):
         H = np.asarray(spec.H) if spec.kind == 'ifir' else np.stack(
             [np.asarray(spec.kp) + np.asarray(spec.kd) / spec.ts, -np.asarray(spec.kd) / spec.ts])
         theta, F = fir_hermitian(H, 4096)[:2]
-        curves[c] = (theta, np.linalg.eigvalsh(F)[:, 0] if F.ndim == 3 else F)
+        curves[c] = (theta / spec.ts, np.linalg.eigvalsh(F)[:, 0] if F.ndim == 3 else F)
     plots.passivity_plot(os.path.join(out_dir, 'passivity.png'), curves,
                          f'{setup.name}: passivity, $\\lambda_{{min}} F(\\theta)$')
     names.append('passivity.png')

@@ -144,7 +144,8 @@ def test_mimo_passive_certified_symmetric_psd():
 
 @pytest.mark.parametrize('field,value', [('rho', 1.0), ('rho', 0.0), ('rho0', 0.5), ('eps', -1.0),
                                          ('grid_M', 1), ('solver', 'cplex'), ('max_rounds', 0),
-                                         ('method', 'x')])
+                                         ('method', 'x'), ('deep_cut', -0.1), ('deep_cut', 1.0),
+                                         ('prune_rounds', -1), ('prune_rounds', 1.5)])
 def test_options_validation_names_field(field, value):
     with pytest.raises(InputError, match=field):
         SynthesisOptions(**{field: value})
@@ -167,8 +168,10 @@ def test_dual_equals_primal_optimum(siso, case):
     else:
         g = mimo_gram(nc=2) if case == 'mimo2' else mimo_gram(nc=3, m=10, seed=4)
         opts = dict(eps=1e-3, grid_M=48, rho0=2.0, rho=0.9)
-    dual = synthesize_ifir(g, SynthesisOptions(method='dual', **opts))
-    primal = synthesize_ifir(g, SynthesisOptions(method='primal', **opts))
+    # prune_rounds=0 and deep_cut=0: both engines see the same rows each round (deep cuts make
+    # the end point depend, within the cut depth, on the path the rounding errors take).
+    dual = synthesize_ifir(g, SynthesisOptions(method='dual', prune_rounds=0, deep_cut=0.0, **opts))
+    primal = synthesize_ifir(g, SynthesisOptions(method='primal', deep_cut=0.0, **opts))
     free = synthesize_ifir(g, SynthesisOptions(enforce_passivity=False))
     assert dual.status == primal.status == 'certified'
     assert dual.solver.endswith('/dual') and SynthesisOptions().method == 'auto'
@@ -244,3 +247,26 @@ def test_passive_ifir_tracks_the_reference_better_than_the_vrft_pid():
     y_ifir = _closed_loop_step(IFIRController(ifir.H, ifir.Gamma, TS), plant)
     y_pid = _closed_loop_step(PIDController(pid.kp, pid.ki, pid.kd, TS), plant)
     assert nrmse(y_ifir, target) < 0.85 * nrmse(y_pid, target)
+
+
+def test_mimo3_deep_cuts_and_pruning_match_the_plain_exchange_method():
+    """3x3, m=40, strongly non-passive fit (min eig F about -6.9): the default loop (deep cuts,
+    pruned rows) certifies in fewer rounds and reaches the plain exchange method's optimum
+    (deep_cut=0, every row kept) to 1e-4 relative cost; both satisfy Theorem 1's sampled LMIs,
+    checked here with LAPACK eigenvalues on the sample grid."""
+    g = mimo_gram(nc=3, m=40, n=4000, seed=4)
+    opts = dict(eps=1e-3, rho0=2.0, rho=0.95, max_rounds=80)
+    free = synthesize_ifir(g, SynthesisOptions(enforce_passivity=False))
+    slow = synthesize_ifir(g, SynthesisOptions(deep_cut=0.0, prune_rounds=0, **opts))
+    fast = synthesize_ifir(g, SynthesisOptions(**opts))
+    assert free.certificate.min_eig_F < -1.0
+    assert slow.status == fast.status == 'certified'
+    assert certify(fast.H, fast.Gamma).certified                      # independent re-check
+    assert fast.rounds < slow.rounds
+    assert fast.objective == pytest.approx(slow.objective, rel=1e-4)
+    assert fast.objective >= slow.objective * (1 - 1e-6)              # deep cuts only add margin
+    th = np.linspace(0, np.pi, SynthesisOptions().grid_M + 1)
+    ph = np.exp(-1j * np.outer(th, np.arange(g.m)))
+    G = np.einsum('rk,kij->rij', ph, fast.H)
+    assert np.linalg.eigvalsh(G + np.conj(np.swapaxes(G, 1, 2)))[:, 0].min() >= 1e-3 * (1 - 1e-5)
+    np.testing.assert_array_equal(fast.Gamma, fast.Gamma.T)

@@ -20,9 +20,15 @@ adds box rows lazily and lets DAQP (a dual active-set method) solve the identity
 y = L'x, whose dual over the working set is the small dual 0.5 lam'Z'Z lam + f'lam (measured
 faster than handing the dense Z'Z to DAQP, which is singular once rows outnumber variables);
 ``primal`` assembles one full :class:`~.qp.QP` per round for any backend (OSQP included).
+
+MIMO convergence (measured on 60 s of Cartesian probe data, 3x3, m = 200): eigenvector cuts
+aimed exactly at eps zig-zag (Kelley) and never met the loop's tolerance within 40 rounds; cuts
+aimed at eps (1 + deep_cut) end the loop in ~25-30 rounds for a cost ~deep_cut * eps * dJ/deps
+higher. The dual engine drops rows idle for ``prune_rounds`` solves and warm-starts DAQP from
+the previous multipliers, which keeps each round's DAQP work bounded by the active set.
 """
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.linalg as sla
@@ -37,6 +43,8 @@ METHODS = ('auto', 'primal', 'dual')
 _VIOLATION_FRACTION = 1e-2    # an F row counts as violated below eps (1 - this) - tiny
 _NEWTON_STEPS = 4              # safeguarded Newton steps refining each search-grid minimum
 _MARGIN_GROWTH = 2.0           # local eps multiplier after a failed certificate
+_SAMPLE_DEPTH = 0.05           # sampled-row cuts go deep_cut * this beyond eps (measured: ends the tail)
+_GAMMA_TOL = 1e-7              # relative: Gamma eigenvalues above -this x max|eig| count as >= 0
 
 
 @dataclass(frozen=True)
@@ -60,6 +68,13 @@ class SynthesisOptions:
     search_factor : int >= 2. Search grid between samples: the power of two >= search_factor * m
         intervals (one FFT per round).
     time_limit : float >= 0. Wall-clock limit of each QP solve [s] (OSQP, DAQP); 0: none.
+    deep_cut : float in [0, 1). MIMO: cuts between the samples are aimed at eps (1 + deep_cut),
+        those at Theorem 1's samples at eps (1 + deep_cut / 20) (deep cuts; SISO rows are exact and
+        stay at eps). 0 is the plain exchange method, whose eigenvector cuts zig-zag for dozens of
+        rounds; the price is a slightly conservative optimum (cost up by about deep_cut * eps *
+        d cost / d eps).
+    prune_rounds : int >= 0. 'dual' method: drop a cut whose multiplier stayed zero over this
+        many solves (0: keep every cut).
     """
 
     enforce_passivity: bool = True
@@ -76,6 +91,8 @@ class SynthesisOptions:
     max_cuts_per_round: int = 64
     search_factor: int = 8
     time_limit: float = 0.0
+    deep_cut: float = 0.02
+    prune_rounds: int = 3
 
     def __post_init__(self):
         _require(self.eps >= 0 and np.isfinite(self.eps), 'eps', 'must be finite and >= 0')
@@ -95,6 +112,9 @@ class SynthesisOptions:
         _require(int(self.search_factor) == self.search_factor and self.search_factor >= 2,
                  'search_factor', 'must be an integer >= 2')
         _require(self.time_limit >= 0 and np.isfinite(self.time_limit), 'time_limit', 'must be finite and >= 0')
+        _require(0 <= self.deep_cut < 1, 'deep_cut', 'must be in [0, 1)')
+        _require(int(self.prune_rounds) == self.prune_rounds and self.prune_rounds >= 0, 'prune_rounds',
+                 'must be an integer >= 0')
 
 
 def _require(ok, name, message):
@@ -268,6 +288,13 @@ class _Cuts:
         self.sample_seen = set()          # SISO: a sampled row, once in, is never violated again
         self.n_search = int(2 ** np.ceil(np.log2(options.search_factor * lay.m)))
         self.n_search = max(self.n_search, 2 * options.grid_M)
+        # MIMO cuts are tangent planes of the concave lambda_min: aimed exactly at eps, the next
+        # iterate lands just below eps again (Kelley's zig-zag). Aimed a little deeper, a cut
+        # leaves its neighbourhood satisfied with room to spare. SISO rows are exact: no need.
+        # The sampled rows must hold to 1e-6 eps (not 1 %), so their cuts need far less depth.
+        deep = options.deep_cut if lay.nc > 1 else 0.0
+        self.cut_level = options.eps * (1.0 + deep)
+        self.cut_level_q = options.eps * (1.0 + _SAMPLE_DEPTH * deep)
 
     def violated(self, x, H, G):
         """(C, d) of all violated rows of every kind (empty when none)."""
@@ -297,7 +324,9 @@ class _Cuts:
         if lay.nc == 1:
             return np.zeros((0, lay.nv)), np.zeros(0)      # g >= 0 is a box bound
         w, V = np.linalg.eigh(0.5 * (G + G.T))
-        neg = np.flatnonzero(w < -1e-12 * max(1.0, float(np.max(np.abs(w)))))
+        # A cut already in is met to solver accuracy only; re-adding it would stall the loop,
+        # and _finalise projects such a tiny negative eigenvalue away at no visible cost.
+        neg = np.flatnonzero(w < -_GAMMA_TOL * max(1.0, float(np.max(np.abs(w)))))
         return np.array([lay.gamma_cut(V[:, i]) for i in neg]).reshape(-1, lay.nv), np.zeros(len(neg))
 
     def _samples(self, H, tol_f):
@@ -313,7 +342,7 @@ class _Cuts:
             # others move with them (all samples are re-checked every round).
             q = local_minima(thq, lam)
             q = q[lam[q] < eps - tol_f][:self.options.max_cuts_per_round]
-        return self._f_rows(thq[q], Fq[q], np.full(len(q), eps))
+        return self._f_rows(thq[q], Fq[q], np.full(len(q), self.cut_level_q))
 
     def _search(self, H, tol_f):
         """Cuts at the minima of lambda_min F between the search-grid points.
@@ -334,7 +363,7 @@ class _Cuts:
         angles, la, Fa = newton_refine(H, th[np.maximum(idx - 1, 0)], th[np.minimum(idx + 1, len(th) - 1)])
         keep = np.flatnonzero(la < eps - tol_f)
         keep = keep[np.argsort(la[keep], kind='stable')][:cap]
-        return self._f_rows(angles[keep], Fa[keep], np.full(len(keep), eps))
+        return self._f_rows(angles[keep], Fa[keep], np.full(len(keep), self.cut_level))
 
     def at_angles(self, H, angles, margin):
         """Rows F(theta) >= margin at the given angles (after a failed certificate)."""
@@ -479,6 +508,7 @@ class _DualEngine:
         self.Z = np.zeros((lay.nv, 0))
         self.d = np.zeros(0)
         self.free = np.zeros(0, bool)
+        self.idle = np.zeros(0, int)          # consecutive solves with a zero multiplier, per row
         self.prev = None
         self.n_constraints = 0
         self._append(lay.E, np.zeros(lay.E.shape[0]), free=True)
@@ -514,7 +544,25 @@ class _DualEngine:
         if not res.ok:
             return None, res.status
         self.prev = res
-        return self._l_solve(res.x[:, None], trans='T')[:, 0], res.status
+        x = self._l_solve(res.x[:, None], trans='T')[:, 0]
+        self._prune(res)
+        return x, res.status
+
+    def _prune(self, res):
+        """Drop inequality rows whose multiplier has been zero for ``prune_rounds`` solves.
+
+        DAQP's work per iteration grows with the rows it checks, and most cuts of the early
+        rounds are inactive at the optimum. A dropped row that is violated again is found
+        and cut again by the next search (the last solution stays optimal without it).
+        """
+        before = np.zeros(len(res.y), int)          # rows appended since the last solve: 0
+        before[:len(self.idle)] = self.idle
+        self.idle = np.where(res.y == 0.0, before + 1, 0)    # DAQP: exact 0 off the working set
+        keep = self.free | (self.idle < self.options.prune_rounds)
+        if not self.options.prune_rounds or keep.all():
+            return
+        self.Z, self.d, self.free, self.idle = self.Z[:, keep], self.d[keep], self.free[keep], self.idle[keep]
+        self.prev = replace(res, y=res.y[keep])
 
 
 def _cholesky(Pb):
@@ -531,8 +579,8 @@ def _cholesky(Pb):
 
 # ---------------------------------------------------------------------------------- passive loop
 def _passive(gram, R, options):
-    lay = _Layout(gram, options)
     method = 'dual' if options.method == 'auto' else options.method
+    lay = _Layout(gram, options)
     timings = {'solve': 0.0, 'cuts': 0.0, 'certificate': 0.0}
     t0 = time.perf_counter()
     engine = (_PrimalEngine if method == 'primal' else _DualEngine)(lay, R, gram.b, options)
@@ -567,6 +615,11 @@ def _passive(gram, R, options):
         timings['cuts'] += time.perf_counter() - t1
     else:
         state.status = f'not_certified: no certificate after {options.max_rounds} rounds'
+    return _result(gram, lay, options, x, cert, state, rounds, engine.n_constraints, timings, method)
+
+
+def _result(gram, lay, options, x, cert, state, rounds, n_constraints, timings, method):
+    """Project the last iterate, certify it (unless already done) and wrap it up."""
     if x is None:
         x = np.zeros(lay.nv)
     H, G = _finalise(lay, x)
@@ -577,7 +630,7 @@ def _passive(gram, R, options):
     status = 'certified' if cert.certified else state.status
     return SynthesisResult(H=H, Gamma=G, certificate=cert,
                            objective=gram.cost(x.reshape(lay.nc, lay.p)), status=status,
-                           rounds=rounds, n_constraints=engine.n_constraints, timings=timings,
+                           rounds=rounds, n_constraints=n_constraints, timings=timings,
                            solver=f'{options.solver}/{method}')
 
 
@@ -626,3 +679,4 @@ def _finalise(lay, x):
         G = (V * np.where(w < floor, floor, w)) @ V.T
         G = 0.5 * (G + G.T)
     return H, G
+

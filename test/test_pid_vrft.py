@@ -104,3 +104,22 @@ def test_bad_inputs():
         synthesize_pid(np.zeros(10), np.ones(10), TS, derivative_filter_tau=-1.0)
     with pytest.raises(InputError, match='valid'):
         synthesize_pid(np.zeros(10), np.ones(10), TS, valid=np.zeros(10, bool))
+
+
+def test_mimo_passive_gains_pass_the_certificate_exactly():
+    """Gains that want to be singular come out PSD with a tiny positive floor, so the PID file
+    passes verify_controller (an interior point alone leaves ~-1e-8 eigenvalues)."""
+    import numpy as np
+    from ifir_ros.core.files import ControllerSpec
+    from ifir_ros.core.pid_vrft import synthesize_pid
+    from ifir_ros.core.verify import verify_controller
+    rng = np.random.default_rng(11)
+    e = rng.normal(size=(4000, 3))
+    kp_true = np.array([[2.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -1.0]])   # indefinite: binds
+    u = e @ kp_true.T + 0.01 * rng.normal(size=(4000, 3))
+    fit = synthesize_pid(u, e, 0.005)
+    for k in (fit.kp, fit.ki, fit.kd):
+        assert np.allclose(k, k.T) and np.linalg.eigvalsh(k)[0] > 0
+    spec = ControllerSpec(kind='pid', ts=0.005, nc=3, kp=fit.kp, ki=fit.ki, kd=fit.kd)
+    assert verify_controller(spec).certified
+    assert abs(fit.kp[0, 0] - 2.0) < 0.05

@@ -127,6 +127,8 @@ def synthesize_pid(u, e, ts, segments=None, valid=None, derivative_filter_tau=0.
     # from the residual, not the normal equations: no cancellation when the fit is near exact
     cost = np.sum((u[t] - psi @ theta.T) ** 2) / len(t)
     kp, ki, kd = (theta[:, g * nc:(g + 1) * nc].copy() for g in range(3))
+    if passive and nc > 1:
+        kp, ki, kd = (_psd_floor(k) for k in (kp, ki, kd))
     w = np.linalg.eigvalsh(G)
     cond = float(w[-1] / w[0]) if w[0] > 0 else float('inf')
     return PIDResult(kp=kp, ki=ki, kd=kd, cost=float(cost),
@@ -143,6 +145,18 @@ def _nonnegative_ls(G, b):
     c = (v[:, keep].T @ (b / scale)) / np.sqrt(w[keep])
     res = lsq_linear(A, c, bounds=(0.0, np.inf), method='bvls', tol=1e-14)
     return res.x / scale
+
+
+def _psd_floor(K, rel=1e-9):
+    """K with its eigenvalues raised to at least rel * max|eig|: exactly, not just to solver accuracy.
+
+    An interior point returns PSD gains to ~1e-8, i.e. possibly -1e-8 eigenvalues, which the
+    passivity certificate (rightly) refuses; the relative floor changes the fit by ~1e-9.
+    """
+    w, v = np.linalg.eigh(0.5 * (K + K.T))
+    floor = rel * max(np.max(np.abs(w)), np.finfo(float).tiny)
+    K = (v * np.maximum(w, floor)) @ v.T
+    return 0.5 * (K + K.T)
 
 
 def _psd_ls(G, B, nc):

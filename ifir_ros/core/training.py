@@ -219,6 +219,9 @@ def _train_pid(data, config, model, say):
                                     'objective': float(fit.cost), 'fit_ts': fit_ts,
                                     'timings': {k: round(v, 5) for k, v in times.items()}})
     spec.passivity = verify_controller(spec).to_dict()
+    if config['pid.passive'] and not spec.passivity['certified']:
+        raise SynthesisError(f'pid: the passive PID fit did not pass the passivity check '
+                             f'(bound {spec.passivity["bound"]:.3g})')
     say(f'pid: kp {np.round(fit.kp, 4).tolist()} ki {np.round(fit.ki, 4).tolist()} '
         f'kd {np.round(fit.kd, 5).tolist()} (fitted at {1 / fit_ts:g} Hz, runs at {1 / ts:g} Hz), '
         f'passive {spec.passivity["certified"]}')

@@ -1,10 +1,11 @@
 """Independent passivity check of a controller file (what the controller node runs on every load).
 
-iFIR: ``passivity.certify`` on H and Gamma. PID: without a derivative filter the discrete PID *is* an
-iFIR of order 2 (H_0 = Kp + Kd/ts, H_1 = -Kd/ts, Gamma = Ki), so the same certificate applies. With the
-filter tf > 0 the derivative Kd (1 - z^-1)/(tf + ts - tf z^-1) has Hermitian part
-Kd (2 tf + ts)(1 - cos theta)/|tf + ts - tf e^{-j theta}|^2, PSD when Kd is symmetric PSD, so
-F(theta) >= 2 Kp and the bound is 2 lambda_min(Kp).
+iFIR: ``passivity.certify`` on H and Gamma. PID with symmetric PSD Kd: the Hermitian part of the
+derivative, Kd (1 - cos theta)/ts for the plain one and Kd (2 tf + ts)(1 - cos theta)/
+|tf + ts - tf e^{-j theta}|^2 for the filtered one, is PSD, so F(theta) >= 2 Kp exactly and the bound
+is 2 lambda_min(Kp) (no grid, no floating-point allowance beyond eigvalsh's). A plain PID whose Kd is
+not PSD is an iFIR of order 2 (H_0 = Kp + Kd/ts, H_1 = -Kd/ts, Gamma = Ki) and gets the general
+certificate.
 """
 from dataclasses import dataclass
 
@@ -14,8 +15,8 @@ from .passivity import certify
 
 
 @dataclass(frozen=True)
-class FilteredPidCertificate:
-    """Certificate of a PID with a filtered derivative (closed-form bound, see module docstring)."""
+class PidCertificate:
+    """Closed-form certificate of a PID with PSD derivative gain (see the module docstring)."""
 
     certified: bool
     min_eig_F: float
@@ -39,12 +40,10 @@ def verify_controller(spec, grid=2 ** 16):
     if spec.kind == 'ifir':
         return certify(spec.H, spec.Gamma, grid=grid)
     kp, ki, kd = (np.atleast_2d(np.asarray(g, dtype=float)) for g in (spec.kp, spec.ki, spec.kd))
-    tf = float(spec.derivative_filter_tau or 0.0)
-    if tf == 0.0:
-        H = np.stack([kp + kd / spec.ts, -kd / spec.ts])
-        return certify(H, ki, grid=grid)
-    bound = 2.0 * _sym_min_eig(kp)
-    kd_min, ki_min = _sym_min_eig(kd), _sym_min_eig(ki)
-    return FilteredPidCertificate(certified=bool(bound >= 0 and kd_min >= 0 and ki_min >= 0),
-                                  min_eig_F=bound, bound=bound if kd_min >= 0 else -np.inf,
-                                  gamma_min_eig=ki_min)
+    kd_min = _sym_min_eig(kd)
+    if kd_min < 0 and not spec.derivative_filter_tau:
+        return certify(np.stack([kp + kd / spec.ts, -kd / spec.ts]), ki, grid=grid)
+    bound = 2.0 * _sym_min_eig(kp) if kd_min >= 0 else -np.inf
+    ki_min = _sym_min_eig(ki)
+    return PidCertificate(certified=bool(bound >= 0 and ki_min >= 0), min_eig_F=bound, bound=bound,
+                          gamma_min_eig=ki_min)

@@ -1,7 +1,7 @@
 """Soak of the realtime bridge + controller graph (issue 6): prints its figures and a verdict.
 
 Runs the realtime graph for ``--duration`` s (default 600) with the joint-7 velocity reference
-changing every ``--hold`` s (random in +-0.5 rad/s, re-sent at 20 Hz). Figures: aborts seen on
+changing every ``--hold`` s (back and forth at random speeds up to 0.5 rad/s, re-sent at 20 Hz). Figures: aborts seen on
 ``franka/error``; lost messages (joint-state stamps missing at this third subscriber, commands the
 controller published minus those the bridge received, dropped commands); resident memory of both
 node processes after warm-up and at the end (growth target < 10 %); the graph benchmark's timing
@@ -54,12 +54,18 @@ class Driver:
                                           lambda m: self.errors.append(m.data), LATCHED_QOS)
 
     def drive(self, seconds, hold, rng, on_change=None):
-        """Publish the reference for ``seconds``, a new random value every ``hold`` s."""
+        """Publish the reference for ``seconds``, a new value every ``hold`` s.
+
+        Back and forth: a random speed in [0.1, 0.5] rad/s held ``hold`` s, then the same speed the
+        other way, so joint 7 returns to where it started every two changes. Independent random
+        values would random-walk the position into the joint limit (and rightly abort).
+        """
         end = time.monotonic() + seconds
-        value, next_change = 0.0, time.monotonic()
+        value, next_change, k = 0.0, time.monotonic(), 0
         while time.monotonic() < end:
             if time.monotonic() >= next_change:
-                value, next_change = float(rng.uniform(-0.5, 0.5)), next_change + hold
+                value = float(rng.uniform(0.1, 0.5)) if k % 2 == 0 else -value
+                next_change, k = next_change + hold, k + 1
                 if on_change:
                     on_change()
             self.pub.publish(self.JointState(name=['fr3_joint7'], velocity=[value]))

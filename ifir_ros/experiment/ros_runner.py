@@ -2,7 +2,7 @@
 """Probe -> train -> evaluate where every evaluation runs ``ifir_bridge`` + ``ifir_controller`` as
 processes in lockstep and this process drives the reference over ROS topics.
 
-Probing and training are the embedded runner's (`run.probe`, `run.train_controllers`): they are
+Probing and training are the embedded runner's (`run.prepare_controllers`): they are
 offline steps whose result is the controller files, and the embedded probe already drives the same
 `ProbeRuntime` the probe node wraps; putting 180 s of 1 kHz probing through the graph would only
 add wall time. The evaluation is what the issue asks to run through the graph.
@@ -42,8 +42,7 @@ from ..core.files import save_controller
 from ..launcher import Supervisor, graph_env, node_command
 from ..runtime.embedded import SIM_DT
 from ..runtime.schemas import controller_config
-from .run import (Outcome, Run, _training_key, _write_controllers, probe, profile_tests,
-                  train_controllers)
+from .run import Outcome, Run, prepare_controllers, profile_tests
 
 __all__ = ['run_experiment_ros', 'evaluate_ros', 'GraphRun', 'graph_sections', 'abort_tick', 'GraphError',
            'DomainTaken']
@@ -516,21 +515,8 @@ def run_experiment_ros(setup, out_dir, say=print, cache=None):
     run.Outcome
         ``wall`` adds ``ros_startup_and_teardown`` and ``ros_real_time_factor``.
     """
-    os.makedirs(out_dir, exist_ok=True)
-    wall = {}
     t0 = time.perf_counter()
-    key = _training_key(setup)
-    if cache is not None and key in cache:
-        data, specs, training = cache[key]
-        say('probe + training: reusing the controllers of an identical training setup in this run')
-    else:
-        data = probe(setup, out_dir, say)
-        wall['probe'] = time.perf_counter() - t0
-        specs, training = train_controllers(setup, data, say)
-        if cache is not None:
-            cache[key] = (data, specs, training)
-    wall['probe_and_train'] = time.perf_counter() - t0
-    _write_controllers(out_dir, specs, training)
+    data, specs, training, wall = prepare_controllers(setup, out_dir, say, cache)
     for name in setup.exp['controllers']:
         if name not in specs:
             raise InputError('controllers', f'{name!r} was not trained (add it to trainer baselines)')

@@ -269,8 +269,11 @@ class Outcome:
     wall: dict
 
 
-def run_experiment(setup, out_dir, say=print, cache=None):
-    """Probe, train and evaluate one experiment; ``cache`` reuses probe+training across experiments."""
+def prepare_controllers(setup, out_dir, say=print, cache=None):
+    """Probe and train (or reuse an identical training setup from ``cache``); write the files.
+
+    Returns (data, specs, training report, wall-time dict); both runners start here.
+    """
     os.makedirs(out_dir, exist_ok=True)
     wall = {}
     t0 = time.perf_counter()
@@ -286,6 +289,13 @@ def run_experiment(setup, out_dir, say=print, cache=None):
             cache[key] = (data, specs, training)
     wall['probe_and_train'] = time.perf_counter() - t0
     _write_controllers(out_dir, specs, training)
+    return data, specs, training, wall
+
+
+def run_experiment(setup, out_dir, say=print, cache=None):
+    """Probe, train and evaluate one experiment; ``cache`` reuses probe+training across experiments."""
+    t0 = time.perf_counter()
+    data, specs, training, wall = prepare_controllers(setup, out_dir, say, cache)
     runs = []
     tests = profile_tests(setup)
     for i, test in enumerate(tests):

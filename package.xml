@@ -19,8 +19,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- osqp, daqp, piqp, clarabel, mujoco and rosbags have no rosdep keys: they come from PyPI
-       (pip install osqp daqp piqp clarabel mujoco rosbags, or setup.py's install_requires). -->
+  <!-- osqp, daqp, piqp, clarabel, mujoco, rosbags and threadpoolctl come from PyPI (pip install osqp
+       daqp piqp clarabel mujoco rosbags threadpoolctl, or setup.py's install_requires). -->
 
   <test_depend>python3-pytest</test_depend>
   <!-- hypothesis and pyvrft (tests only) come from PyPI: pip install hypothesis pyvrft==1.2 -->

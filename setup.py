@@ -27,6 +27,7 @@ setup(
         'mujoco>=3.3',
         'matplotlib>=3.7',
         'rosbags>=0.10',
+        'threadpoolctl>=3',
     ],
     extras_require={
         'ros': ['ros-jazzy-rclpy', 'ros-jazzy-common-interfaces', 'ros-jazzy-rmw-fastrtps-cpp'],

@@ -137,3 +137,19 @@ def test_pid_fitted_at_200_hz_runs_at_1_khz_with_the_same_gains():
     assert b.ts == 0.001 and a.ts == 0.005
     np.testing.assert_allclose([b.kp, b.ki, b.kd], [a.kp, a.ki, a.kd], rtol=1e-12)
     assert b.training['fit_ts'] == 0.005 and b.passivity['certified']
+
+
+def test_training_runs_blas_on_one_thread(monkeypatch):
+    """Small dense kernels run ~3x faster on one OpenBLAS thread: train() pins it during the solve."""
+    from threadpoolctl import threadpool_info
+    import ifir_ros.core.training as training
+    seen = []
+    real = training.synthesize_ifir
+
+    def spy(gram, options):
+        seen.append([p['num_threads'] for p in threadpool_info() if p['user_api'] == 'blas'])
+        return real(gram, options)
+
+    monkeypatch.setattr(training, 'synthesize_ifir', spy)
+    train(plant_data(seconds=20.0), config(baselines=[]))
+    assert seen and all(n == 1 for threads in seen for n in threads)

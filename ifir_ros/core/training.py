@@ -10,6 +10,7 @@ import os
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from . import vrft
 from .errors import InputError, SynthesisError
@@ -34,6 +35,16 @@ class TrainingResult:
 
 
 def train(data, config, progress=None):
+    """Train every controller the configuration asks for (see `_train`), with BLAS on one thread.
+
+    The dense kernels here (m ~ 500) ran 3x faster on one OpenBLAS thread than on two
+    (bench/train_speed.py: 0.20 s against 0.63 s for the SISO solve), so training pins itself.
+    """
+    with threadpool_limits(limits=1, user_api='blas'):
+        return _train(data, config, progress)
+
+
+def _train(data, config, progress=None):
     """Train every controller the configuration asks for on one probe record.
 
     Parameters

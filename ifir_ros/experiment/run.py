@@ -280,6 +280,7 @@ def prepare_controllers(setup, out_dir, say=print, cache=None):
     key = _training_key(setup)
     if cache is not None and key in cache:
         data, specs, training = cache[key]
+        save_probe_data(os.path.join(out_dir, 'probe.npz'), data)   # each folder has its own data
         say('probe + training: reusing the controllers of an identical training setup in this run')
     else:
         data = probe(setup, out_dir, say)

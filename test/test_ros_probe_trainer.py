@@ -28,6 +28,9 @@ def test_probe_records_announces_and_trainer_publishes_certified_controller(tmp_
                                        lambda m: got.setdefault('update', m.data), LATCHED_QOS)
         graph.start('trainer')
         graph.start('bridge')
+        # Matched before the probe starts: the lockstep bridge then waits for the probe, so the
+        # recorder sees the run from its first tick (a late match saw 9 of 2000 states once).
+        assert graph.spin_until(lambda: rec.state_sub.get_publisher_count() > 0, 30)
         graph.start('probe')
         assert graph.spin_until(lambda: 'update' in got, 60), graph.log('trainer') + graph.log('probe')
     finally:

@@ -111,7 +111,7 @@ class Recorder:
         self.states = {}
         self.commands = []
         big = QoSProfile(depth=1000, reliability=STATE_QOS.reliability)
-        graph.node.create_subscription(JointState, 'franka/joint_states', self._state, big)
+        self.state_sub = graph.node.create_subscription(JointState, 'franka/joint_states', self._state, big)
         if commands:
             graph.node.create_subscription(Float64MultiArray, 'effort_controller/commands',
                                            self._command, QoSProfile(depth=1000,

@@ -123,6 +123,10 @@ class Supervisor:
         for proc in self.procs.values():
             if proc.poll() is None:
                 proc.send_signal(sig)
+        self.reap()
+
+    def reap(self):
+        """Wait up to the grace period for every node to exit; SIGKILL what is left."""
         end = time.monotonic() + _STOP_GRACE
         for proc in self.procs.values():
             try:

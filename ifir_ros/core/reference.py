@@ -16,6 +16,7 @@ import numpy as np
 from scipy import signal
 
 from ifir_ros.core.errors import InputError
+from ifir_ros.core.params import positive
 
 __all__ = ['ReferenceModel']
 
@@ -78,14 +79,14 @@ class ReferenceModel:
     @classmethod
     def first_order(cls, tau, nc=1):
         """1 / (tau s + 1), tau [s] > 0."""
-        tau = _positive(tau, 'reference_model.tau')
+        tau = positive('reference_model.tau', tau)
         return cls((1.0,), (tau, 1.0), nc, 'first_order', tau=tau)
 
     @classmethod
     def second_order(cls, wn, zeta, nc=1):
         """wn^2 / (s^2 + 2 zeta wn s + wn^2), wn [rad/s] > 0, zeta > 0."""
-        wn = _positive(wn, 'reference_model.wn')
-        zeta = _positive(zeta, 'reference_model.zeta')
+        wn = positive('reference_model.wn', wn)
+        zeta = positive('reference_model.zeta', zeta)
         return cls((wn ** 2,), (1.0, 2.0 * zeta * wn, wn ** 2), nc, 'second_order',
                    wn=wn, zeta=zeta)
 
@@ -135,7 +136,7 @@ class ReferenceModel:
             Descending powers of z (= ascending powers of q^-1), a[0] = 1. Leading numerical-noise
             coefficients of b are set to exactly 0 so that the discrete delay is exact.
         """
-        ts = _positive(ts, 'ts')
+        ts = positive('ts', ts)
         numd, dend, _ = signal.cont2discrete((self.num, self.den), ts, method='zoh')
         b = np.atleast_1d(np.squeeze(numd)).astype(float)
         a = np.atleast_1d(np.squeeze(dend)).astype(float)
@@ -215,7 +216,7 @@ class ReferenceModel:
         if method == 'exact':
             r, valid = self._exact_inverse(np.asarray(y, float), ts, initial_rest)
         elif method == 'fast_poles':
-            tau_f = ts if fast_pole is None else _positive(fast_pole, 'fast_pole')
+            tau_f = ts if fast_pole is None else positive('fast_pole', fast_pole)
             r, valid = self._fast_pole_inverse(np.asarray(y, float), ts, tau_f, initial_rest)
         else:
             raise InputError('method', f"must be 'exact' or 'fast_poles', got {method!r}")
@@ -340,15 +341,6 @@ def _clean_poly(coefs, field):
         raise InputError(field, 'is identically zero')
     return c
 
-
-def _positive(value, field):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(field, f'must be a number, got {value!r}') from None
-    if not math.isfinite(v) or v <= 0:
-        raise InputError(field, f'must be finite and > 0, got {value!r}')
-    return v
 
 
 def _required(params, key):

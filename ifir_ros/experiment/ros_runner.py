@@ -50,7 +50,6 @@ __all__ = ['run_experiment_ros', 'evaluate_ros', 'GraphRun', 'graph_sections', '
 _START_TIMEOUT = 60.0   # [s] wall: node start-up (imports, MJCF compile, certificate) until state 0
 _STALL_TIMEOUT = 20.0   # [s] wall: no new state for this long during a run means the graph hangs
 _ERROR_GRACE = 0.1      # [s] wall: after the last state, wait this long for a late franka/error
-_STOP_GRACE = 5.0      # [s] wall: SIGINT -> SIGKILL, as the launcher
 _ATTEMPTS = 3          # runs of one evaluation when its domain turned out to be shared
 _LOG_TAIL = 1500        # characters of a node's log quoted when the graph fails
 _DOMAINS = itertools.count()
@@ -356,13 +355,7 @@ class _Graph(Supervisor):
     def stop(self, sig=signal.SIGINT):
         """Stop (or, after `interrupt`, reap) the nodes; SIGKILL after the launcher's grace period."""
         if getattr(self, '_interrupted', False):
-            end = time.monotonic() + _STOP_GRACE
-            for proc in self.procs.values():
-                try:
-                    proc.wait(max(0.0, end - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+            self.reap()
         else:
             super().stop(sig)
         for f in self._files:

@@ -14,6 +14,7 @@ import importlib
 import numpy as np
 
 from ifir_ros.core.errors import InputError, NotPassiveError
+from ifir_ros.core.params import positive
 
 __all__ = ['ControllerConfig', 'VelocityControllerRuntime', 'TaskGains', 'pose_task_torque',
            'orientation_error', 'load_kinematics', 'joint_state_by_name']
@@ -92,15 +93,6 @@ def _vector(name, value, n, nonneg=True):
         raise InputError(name, 'must be >= 0')
     return arr
 
-
-def _positive(name, value):
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise InputError(name, f'expected a number, got {value!r}') from None
-    if not np.isfinite(value) or value <= 0:
-        raise InputError(name, f'must be a finite number > 0, got {value}')
-    return value
 
 
 @dataclass(frozen=True)
@@ -240,7 +232,7 @@ class ControllerConfig:
         set_('kinematics', kin)
         for key in ('rate_hz', 'reference_timeout', 'state_timeout', 'cartesian_speed_max',
                     'energy_bound', 'swap_bleed_tau'):
-            set_(key, _positive(key, getattr(self, key)))
+            set_(key, positive(key, getattr(self, key)))
         if not isinstance(self.diagnostics_window, (int, np.integer)) or self.diagnostics_window < 2:
             raise InputError('diagnostics_window', 'must be an integer >= 2')
         if not isinstance(self.allow_non_passive, (bool, np.bool_)):

@@ -17,7 +17,8 @@ import json
 import numpy as np
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.runtime.controller import (TaskGains, _positive, _vector, load_kinematics,
+from ifir_ros.core.params import positive
+from ifir_ros.runtime.controller import (TaskGains, _vector, load_kinematics,
                                          pose_task_torque)
 
 __all__ = ['ProbeConfig', 'ProbeRuntime', 'icosahedron_axes', 'multisine_shape']
@@ -137,7 +138,7 @@ class ProbeConfig:
             set_('duration', 180.0 if self.space == 'joint' else 60.0)
         for key in ('duration', 'w_min', 'w_max', 'limit_margin', 'velocity_fraction', 'radius',
                     'cartesian_speed_max', 'taper_time'):
-            set_(key, _positive(key, getattr(self, key)))
+            set_(key, positive(key, getattr(self, key)))
         if not 0.0 <= float(self.tracking_margin) < 1.0:
             raise InputError('tracking_margin', 'must be in [0, 1)')
         if self.w_max < self.w_min:
@@ -145,7 +146,7 @@ class ProbeConfig:
         if not isinstance(self.n_sines, (int, np.integer)) or self.n_sines < 1:
             raise InputError('n_sines', 'must be an integer >= 1')
         if self.amplitude is not None:
-            set_('amplitude', _positive('amplitude', self.amplitude))
+            set_('amplitude', positive('amplitude', self.amplitude))
         set_('settle_time', float(self.settle_time))
         if not np.isfinite(self.settle_time) or self.settle_time < 0:
             raise InputError('settle_time', 'must be >= 0')

@@ -32,7 +32,9 @@ def test_probe_records_announces_and_trainer_publishes_certified_controller(tmp_
         # recorder sees the run from its first tick (a late match saw 9 of 2000 states once).
         assert graph.spin_until(lambda: rec.state_sub.get_publisher_count() > 0, 30)
         graph.start('probe')
-        assert graph.spin_until(lambda: 'update' in got, 60), graph.log('trainer') + graph.log('probe')
+        # Both are latched (transient local); the trainer's update can reach us before probe/done.
+        assert graph.spin_until(lambda: 'update' in got and 'done' in got, 60), \
+            graph.log('trainer') + graph.log('probe')
     finally:
         graph.close()
     n = int(DURATION * 1000)

@@ -217,11 +217,14 @@ def test_bridge_paused_then_controller_killed_and_restarted(tmp_path):
         n0 = len(rec.commands)
         t_stop = time.monotonic()
         _spin_publishing(graph, send, 0.4, 0.4)
-        dq_last = rec.states[rec.last_tick()][1]  # the last state sent before the pause
         during = [c for t, c in rec.commands[n0:] if t > t_stop + 0.03]
         assert len(during) > 30
         kd = np.array(CONTROLLER_SCHEMA.get('posture_kd').default)
-        np.testing.assert_allclose(during[-1], -kd * dq_last, rtol=1e-12, atol=1e-12)
+        # Exactly -kd dq of the controller's last state; which of the last few states that was is a
+        # race with the SIGSTOP, so compare against each of them with the same exact tolerance.
+        last_k = rec.last_tick()
+        recent = [rec.states[k][1] for k in range(last_k - 5, last_k + 1) if k in rec.states]
+        assert any(np.allclose(during[-1], -kd * dq, rtol=1e-12, atol=1e-12) for dq in recent)
         assert any(s.level == DiagnosticStatus.ERROR for s in diags)
         bridge.send_signal(signal.SIGCONT)
         n_diag = len(diags)

@@ -255,7 +255,7 @@ def test_mimo3_deep_cuts_and_pruning_match_the_plain_exchange_method():
     (deep_cut=0, every row kept) to 1e-4 relative cost; both satisfy Theorem 1's sampled LMIs,
     checked here with LAPACK eigenvalues on the sample grid."""
     g = mimo_gram(nc=3, m=40, n=4000, seed=4)
-    opts = dict(eps=1e-3, rho0=2.0, rho=0.95, max_rounds=80)
+    opts = dict(eps=1e-3, rho0=2.0, rho=0.95, max_rounds=80, method='dual')
     free = synthesize_ifir(g, SynthesisOptions(enforce_passivity=False))
     slow = synthesize_ifir(g, SynthesisOptions(deep_cut=0.0, prune_rounds=0, **opts))
     fast = synthesize_ifir(g, SynthesisOptions(**opts))
@@ -270,3 +270,47 @@ def test_mimo3_deep_cuts_and_pruning_match_the_plain_exchange_method():
     G = np.einsum('rk,kij->rij', ph, fast.H)
     assert np.linalg.eigvalsh(G + np.conj(np.swapaxes(G, 1, 2)))[:, 0].min() >= 1e-3 * (1 - 1e-5)
     np.testing.assert_array_equal(fast.Gamma, fast.Gamma.T)
+
+
+def test_mimo3_interior_point_reaches_the_exchange_optimum_and_theorem1():
+    """The interior-point method on exact 3x3 cones and the plain exchange method (eigenvector
+    cuts, every row kept) solve the same Theorem 1 problem by different algorithms: same cost to
+    1e-4 relative; the IPM's controller meets the sampled LMIs (LAPACK eigenvalues) and the box
+    bounds, Gamma is symmetric PSD, and an independent certify() passes."""
+    g = mimo_gram(nc=3, m=40, n=4000, seed=4)
+    opts = dict(eps=1e-3, rho0=2.0, rho=0.95, max_rounds=80)
+    ipm = synthesize_ifir(g, SynthesisOptions(method='ipm', **opts))
+    cuts = synthesize_ifir(g, SynthesisOptions(method='dual', deep_cut=0.0, prune_rounds=0, **opts))
+    assert ipm.status == cuts.status == 'certified' and ipm.solver.endswith('/ipm')
+    assert ipm.objective == pytest.approx(cuts.objective, rel=1e-4)
+    assert certify(ipm.H, ipm.Gamma).certified
+    M = SynthesisOptions().grid_M
+    th = np.linspace(0, np.pi, M + 1)
+    ph = np.exp(-1j * np.outer(th, np.arange(g.m)))
+    G = np.einsum('rk,kij->rij', ph, ipm.H)
+    assert np.linalg.eigvalsh(G + np.conj(np.swapaxes(G, 1, 2)))[:, 0].min() >= 1e-3 * (1 - 1e-6)
+    bound = 2.0 * 0.95 ** np.arange(g.m) / 3
+    assert np.all(np.abs(ipm.H) <= bound[:, None, None] * (1 + 1e-12))
+    np.testing.assert_array_equal(ipm.Gamma, ipm.Gamma.T)
+    assert np.linalg.eigvalsh(ipm.Gamma)[0] >= 0.0
+
+
+def test_auto_hands_a_large_working_set_to_the_interior_point_method(monkeypatch):
+    """'auto' starts with the exchange method and, once its rows outgrow the switch threshold,
+    continues with the interior-point method from the exchange's cut angles; the result is
+    certified and equals the IPM's own optimum."""
+    import ifir_ros.core.synthesis as synthesis
+    monkeypatch.setattr(synthesis, '_SWITCH_ROWS', 20)
+    g = mimo_gram(nc=3, m=40, n=4000, seed=4)
+    opts = dict(eps=1e-3, rho0=2.0, rho=0.95)
+    auto = synthesize_ifir(g, SynthesisOptions(**opts))
+    ipm = synthesize_ifir(g, SynthesisOptions(method='ipm', **opts))
+    assert auto.solver == 'auto: dual, then ipm' and auto.status == 'certified'
+    assert auto.rounds >= 2
+    assert auto.objective == pytest.approx(ipm.objective, rel=1e-5)
+
+
+def test_siso_auto_stays_with_the_exchange_method(siso):
+    """SISO rows are exact, so the exchange method is never handed over."""
+    res = synthesize_ifir(siso[0], SynthesisOptions(eps=1e-3, grid_M=64))
+    assert res.solver == 'daqp/dual'

@@ -35,15 +35,23 @@ import scipy.linalg as sla
 
 from .errors import InputError
 from .passivity import certify, certify_detail, direct_hermitian, fir_hermitian, local_minima, _lam_min
+from .lmi_ipm import solve_lmi_qp
+from .lmi_map import Theorem1Map
 from .qp import QP, SOLVERS, solve_qp
 
 __all__ = ['SynthesisOptions', 'SynthesisResult', 'synthesize_ifir', 'unpack_theta', 'pack_theta']
 
-METHODS = ('auto', 'primal', 'dual')
+METHODS = ('auto', 'primal', 'dual', 'ipm')
 _VIOLATION_FRACTION = 1e-2    # an F row counts as violated below eps (1 - this) - tiny
 _NEWTON_STEPS = 4              # safeguarded Newton steps refining each search-grid minimum
 _MARGIN_GROWTH = 2.0           # local eps multiplier after a failed certificate
 _SAMPLE_DEPTH = 0.05           # sampled-row cuts go deep_cut * this beyond eps (measured: ends the tail)
+_IPM_ROUNDS = 4                # interior-point solves at most (each ~20 iterations)
+_IPM_GAP_TOL = 1e-4            # relative duality gap; measured on cartesian_mimo_mr2: cost within
+                               # 3e-6 of the 1e-6 solution, 3 fewer iterations (every iterate is
+                               # strictly inside the LMIs, so stopping early never costs passivity)
+_SWITCH_FRACTION = 0.125       # 'auto': exchange -> interior point once rows > this x variables
+_SWITCH_ROWS = 300             # ... and more than this many rows
 _GAMMA_TOL = 1e-7              # relative: Gamma eigenvalues above -this x max|eig| count as >= 0
 
 
@@ -59,8 +67,11 @@ class SynthesisOptions:
     rho0 : float >= 1, rho : float in (0, 1). Bounds ||H_k||_2 <= rho0 rho^k.
     ridge : float >= 0. Adds ridge * trace(R)/p * I to R (relative, so scale-free).
     solver : {'daqp', 'osqp', 'piqp', 'clarabel'}. QP backend.
-    method : {'auto', 'primal', 'dual'}. 'dual' (= 'auto'): exchange method solved through its
-        small dual (P factored once); 'primal': one full QP per round on the backend.
+    method : {'auto', 'primal', 'dual', 'ipm'}. 'dual': exchange method solved through its small
+        dual (P factored once); 'primal': one full QP per round on the backend; 'ipm': Theorem 1's
+        sampled LMIs as exact Hermitian cones in a structured interior-point method
+        (:mod:`.lmi_ipm`). 'auto': 'dual', and for MIMO a hand-over to 'ipm' once the exchange
+        method's working set grows large (many binding directions make its rounds slow).
     max_rounds : int >= 1. Exchange rounds before giving up.
     certificate_grid : int >= 1024. Dense grid (intervals on [0, pi]) of the certificate.
     tol : float > 0. QP tolerance.
@@ -75,6 +86,9 @@ class SynthesisOptions:
         d cost / d eps).
     prune_rounds : int >= 0. 'dual' method: drop a cut whose multiplier stayed zero over this
         many solves (0: keep every cut).
+    ipm_grid_factor : int >= 0. 'ipm' method: F >= eps I is imposed from the start at Theorem 1's
+        samples and on a uniform grid of the power of two >= ipm_grid_factor * m intervals (0: the
+        samples only); dips between them are added in further solves.
     """
 
     enforce_passivity: bool = True
@@ -93,6 +107,7 @@ class SynthesisOptions:
     time_limit: float = 0.0
     deep_cut: float = 0.02
     prune_rounds: int = 3
+    ipm_grid_factor: int = 4
 
     def __post_init__(self):
         _require(self.eps >= 0 and np.isfinite(self.eps), 'eps', 'must be finite and >= 0')
@@ -115,6 +130,8 @@ class SynthesisOptions:
         _require(0 <= self.deep_cut < 1, 'deep_cut', 'must be in [0, 1)')
         _require(int(self.prune_rounds) == self.prune_rounds and self.prune_rounds >= 0, 'prune_rounds',
                  'must be an integer >= 0')
+        _require(int(self.ipm_grid_factor) == self.ipm_grid_factor and self.ipm_grid_factor >= 0,
+                 'ipm_grid_factor', 'must be an integer >= 0')
 
 
 def _require(ok, name, message):
@@ -285,9 +302,9 @@ class _Cuts:
         self.lay, self.options = lay, options
         self.implicit_box = implicit_box
         self.box_seen = set()
+        self.f_angles = []                # every angle an F row was cut at (for a hand-over)
         self.sample_seen = set()          # SISO: a sampled row, once in, is never violated again
-        self.n_search = int(2 ** np.ceil(np.log2(options.search_factor * lay.m)))
-        self.n_search = max(self.n_search, 2 * options.grid_M)
+        self.n_search = search_intervals(lay.m, options)
         # MIMO cuts are tangent planes of the concave lambda_min: aimed exactly at eps, the next
         # iterate lands just below eps again (Kelley's zig-zag). Aimed a little deeper, a cut
         # leaves its neighbourhood satisfied with room to spare. SISO rows are exact: no need.
@@ -345,25 +362,8 @@ class _Cuts:
         return self._f_rows(thq[q], Fq[q], np.full(len(q), self.cut_level_q))
 
     def _search(self, H, tol_f):
-        """Cuts at the minima of lambda_min F between the search-grid points.
-
-        A grid minimum above eps can hide a dip below it: within half a step h/2 of the grid
-        point, F can fall by up to about L2 h^2 / 8 (L2 = 2 sum k^2 ||H_k||, as in the
-        certificate), so every local minimum below eps + that slack is refined on the exact F.
-        """
-        eps, cap = self.options.eps, self.options.max_cuts_per_round
-        th, F = fir_hermitian(H, self.n_search)
-        lam = _lam_min(F)
-        k = np.arange(H.shape[0], dtype=float)
-        slack = 2.0 * np.sum(k ** 2 * np.linalg.norm(H, ord=2, axis=(1, 2))) * (th[1] - th[0]) ** 2 / 8.0
-        idx = local_minima(th, lam)
-        idx = idx[lam[idx] < eps + slack][:4 * cap]
-        if not len(idx):
-            return np.zeros((0, self.lay.nv)), np.zeros(0)
-        angles, la, Fa = newton_refine(H, th[np.maximum(idx - 1, 0)], th[np.minimum(idx + 1, len(th) - 1)])
-        keep = np.flatnonzero(la < eps - tol_f)
-        keep = keep[np.argsort(la[keep], kind='stable')][:cap]
-        return self._f_rows(angles[keep], Fa[keep], np.full(len(keep), self.cut_level))
+        angles, Fa = find_dips(H, self.options.eps, self.n_search, tol_f, self.options.max_cuts_per_round)
+        return self._f_rows(angles, Fa, np.full(len(angles), self.cut_level))
 
     def at_angles(self, H, angles, margin):
         """Rows F(theta) >= margin at the given angles (after a failed certificate)."""
@@ -374,6 +374,7 @@ class _Cuts:
         lay = self.lay
         if not len(angles):
             return np.zeros((0, lay.nv)), np.zeros(0)
+        self.f_angles.extend(float(a) for a in angles)
         if lay.nc == 1:
             C = np.zeros((len(angles), lay.nv))
             C[:, :lay.m] = 2.0 * np.cos(np.outer(angles, np.arange(lay.m)))
@@ -386,6 +387,36 @@ class _Cuts:
                 C.append(lay.f_cut(a, Va[:, j]))
                 dd.append(da)
         return np.array(C).reshape(-1, lay.nv), np.array(dd, float)
+
+
+def search_intervals(m, options):
+    """Intervals of the search grid between Theorem 1's samples: the power of two >= search_factor * m."""
+    return max(int(2 ** np.ceil(np.log2(options.search_factor * m))), 2 * options.grid_M)
+
+
+def find_dips(H, eps, n_search, tol, cap):
+    """Angles where lambda_min F(theta) < eps - tol, the worst ``cap`` local minima first.
+
+    A grid minimum above eps can hide a dip below it: within half a step h/2 of the grid
+    point, F can fall by up to about L2 h^2 / 8 (L2 = 2 sum k^2 ||H_k||, as in the
+    certificate), so every local minimum below eps + that slack is refined on the exact F.
+
+    Returns
+    -------
+    angles : (r,) ndarray [rad]. F : (r, nc, nc) ndarray at those angles.
+    """
+    th, F = fir_hermitian(H, n_search)
+    lam = _lam_min(F)
+    k = np.arange(H.shape[0], dtype=float)
+    slack = 2.0 * np.sum(k ** 2 * np.linalg.norm(H, ord=2, axis=(1, 2))) * (th[1] - th[0]) ** 2 / 8.0
+    idx = local_minima(th, lam)
+    idx = idx[lam[idx] < eps + slack][:4 * cap]
+    if not len(idx):
+        return np.zeros(0), np.zeros((0,) + H.shape[1:])
+    angles, la, Fa = newton_refine(H, th[np.maximum(idx - 1, 0)], th[np.minimum(idx + 1, len(th) - 1)])
+    keep = np.flatnonzero(la < eps - tol)
+    keep = keep[np.argsort(la[keep], kind='stable')][:cap]
+    return angles[keep], Fa[keep]
 
 
 def _lam_derivatives(H, thetas):
@@ -467,6 +498,11 @@ class _PrimalEngine:
         self.prev = None
         self.n_constraints = 0
 
+    @property
+    def n_rows(self):
+        """Inequality and equality rows held (cuts and Gamma symmetry)."""
+        return len(self.d)
+
     def add(self, C, d):
         scale = np.maximum(np.linalg.norm(C, axis=1), 1e-300)    # unit rows: scale-free tolerances
         self.C = np.vstack([self.C, C / scale[:, None]])
@@ -531,6 +567,11 @@ class _DualEngine:
         self.d = np.concatenate([self.d, d * s])
         self.free = np.concatenate([self.free, np.full(len(d), free)])
 
+    @property
+    def n_rows(self):
+        """Rows held in the working set (cuts, box rows and Gamma symmetry)."""
+        return len(self.d)
+
     def add(self, C, d):
         self._append(C, d)
 
@@ -581,6 +622,12 @@ def _cholesky(Pb):
 def _passive(gram, R, options):
     method = 'dual' if options.method == 'auto' else options.method
     lay = _Layout(gram, options)
+    if method == 'ipm':
+        return _passive_ipm(gram, R, lay, options)
+    # 'auto', MIMO: the exchange method while few rows bind (it is fastest then), the interior
+    # point method once the working set outgrows both nv * _SWITCH_FRACTION and _SWITCH_ROWS rows
+    # (DAQP's work per round grows with the rows; the interior point's does not).
+    switch_at = max(lay.nv * _SWITCH_FRACTION, _SWITCH_ROWS) if options.method == 'auto' and lay.nc > 1 else np.inf
     timings = {'solve': 0.0, 'cuts': 0.0, 'certificate': 0.0}
     t0 = time.perf_counter()
     engine = (_PrimalEngine if method == 'primal' else _DualEngine)(lay, R, gram.b, options)
@@ -613,21 +660,118 @@ def _passive(gram, R, options):
                 break
         engine.add(C, d)
         timings['cuts'] += time.perf_counter() - t1
+        if engine.n_rows > switch_at:
+            res = _passive_ipm(gram, R, lay, options, extra_angles=cuts.f_angles)
+            merged = {k: timings[k] + res.timings[k] for k in timings}
+            return replace(res, rounds=rounds + res.rounds, timings=merged, solver='auto: dual, then ipm')
     else:
         state.status = f'not_certified: no certificate after {options.max_rounds} rounds'
     return _result(gram, lay, options, x, cert, state, rounds, engine.n_constraints, timings, method)
 
 
+def lmi_angles(m, options):
+    """Angles where the interior-point method imposes F >= eps I from the start, and their grids.
+
+    Theorem 1's q pi / M, and a uniform grid of the power of two >= ipm_grid_factor * m intervals
+    (none for 0).
+
+    Returns
+    -------
+    angles : (na,) ndarray [rad]. grids : tuple of int (the L of the grids pi q / L).
+    """
+    grid = np.linspace(0.0, np.pi, options.grid_M + 1)
+    if not options.ipm_grid_factor:
+        return grid, (options.grid_M,)
+    n = int(2 ** np.ceil(np.log2(options.ipm_grid_factor * m)))
+    extra = np.linspace(0.0, np.pi, n + 1)
+    far = np.min(np.abs(extra[:, None] - grid[None, :]), axis=1) > 1e-9 * np.pi / n
+    return np.concatenate([grid, extra[far]]), (options.grid_M, n)
+
+
+def _passive_ipm(gram, R, lay, options, extra_angles=()):
+    """Theorem 1's sampled LMIs solved as exact 3x3 cones by the interior-point method (:mod:`.lmi_ipm`).
+
+    The LMIs start at :func:`lmi_angles` and ``extra_angles`` (the cuts of an exchange method that
+    handed over). Should the certificate fail, the dips of lambda_min F below eps on the search
+    grid (:func:`find_dips`) join at eps and the certificate's failing angles at a raised margin,
+    and the problem is solved again (a new round).
+    """
+    timings = {'solve': 0.0, 'cuts': 0.0, 'certificate': 0.0}
+    t0 = time.perf_counter()
+    angles, grids = lmi_angles(lay.m, options)
+    angles = np.concatenate([angles, _new_angles(angles, extra_angles, np.pi / search_intervals(lay.m, options))])
+    op = Theorem1Map(lay.m, lay.nc, angles, np.full(len(angles), options.eps), grids)
+    perm = op.perm                                                   # x_layout[perm] = x_op
+    # The cost scaled to unit mean curvature: the IPM's starting point and tolerances are then
+    # on the scale of F (the solution does not change).
+    scale = max(float(np.trace(R)) / len(R), 1e-300)
+    P = sla.block_diag(*([R / scale] * lay.nc))[np.ix_(perm, perm)]
+    q = -gram.b.ravel()[perm] / scale
+    E, lb, ub = lay.E[:, perm], lay.lb[perm], lay.ub[perm]
+    n_search = search_intervals(lay.m, options)
+    tol_f = options.eps * _VIOLATION_FRACTION
+
+    timings['solve'] += time.perf_counter() - t0
+    state = _LoopState(options.eps)
+    x, cert, rounds = None, None, 0
+    for rounds in range(1, min(options.max_rounds, _IPM_ROUNDS) + 1):
+        t0 = time.perf_counter()
+        res = solve_lmi_qp(P, q, E, op, lb, ub, tol=options.tol, gap_tol=_IPM_GAP_TOL)
+        timings['solve'] += time.perf_counter() - t0
+        if not res.ok:
+            state.status = f'solver_failed: {res.status}'
+            x = None
+            break
+        x = np.empty(lay.nv)
+        x[perm] = res.x
+        Hf, Gf = _finalise(lay, x)
+        t1 = time.perf_counter()
+        cert, failing = certify_detail(Hf, Gf, options.certificate_grid)
+        timings['certificate'] += time.perf_counter() - t1
+        if cert.certified:
+            state.status = 'certified'
+            break
+        pick = state.repair_angles(Hf, cert, failing, options.max_cuts_per_round)
+        if state.stalled:
+            break
+        # Every dip below eps on the search grid joins too (at eps), not only the worst failure.
+        t1 = time.perf_counter()
+        dips, _ = find_dips(Hf, options.eps, n_search, tol_f + 1e-12 * _scale_of(Hf), 4 * options.max_cuts_per_round)
+        timings['cuts'] += time.perf_counter() - t1
+        op = op.extended(np.concatenate([pick, dips]),
+                         np.concatenate([np.full(len(pick), state.margin), np.full(len(dips), options.eps)]))
+    else:
+        state.status = f'not_certified: no certificate after {rounds} interior-point solves'
+    n_rows = (op.n_blocks - 1) * lay.nc + int(np.sum(np.isfinite(lay.lb)) + np.sum(np.isfinite(lay.ub)))
+    return _result(gram, lay, options, x, cert, state, rounds, n_rows, timings, 'ipm')
+
+
+def _new_angles(have, extra, spacing):
+    """The angles of ``extra`` (once each) farther than spacing / 16 from ``have`` and each other:
+    nearly repeated LMIs only make the interior-point method's problem degenerate."""
+    out = []
+    taken = np.sort(np.asarray(have, float))
+    for a in np.unique(np.asarray(extra, float)):
+        i = np.searchsorted(taken, a)
+        near = [taken[j] for j in (i - 1, i) if 0 <= j < len(taken)]
+        if all(abs(a - t) > spacing / 16 for t in near):
+            out.append(a)
+            taken = np.insert(taken, i, a)
+    return np.array(out)
+
+
 def _result(gram, lay, options, x, cert, state, rounds, n_constraints, timings, method):
     """Project the last iterate, certify it (unless already done) and wrap it up."""
-    if x is None:
+    failed = x is None
+    if failed:
         x = np.zeros(lay.nv)
     H, G = _finalise(lay, x)
     if cert is None or state.status != 'certified':
         t2 = time.perf_counter()
         cert = certify(H, G, options.certificate_grid)
         timings['certificate'] += time.perf_counter() - t2
-    status = 'certified' if cert.certified else state.status
+    # Without a solution (the solver failed first) zero gains are passive but not a result.
+    status = 'certified' if cert.certified and not failed else state.status
     return SynthesisResult(H=H, Gamma=G, certificate=cert,
                            objective=gram.cost(x.reshape(lay.nc, lay.p)), status=status,
                            rounds=rounds, n_constraints=n_constraints, timings=timings,
@@ -645,18 +789,26 @@ class _LoopState:
 
     def after_failed_certificate(self, cuts, H, cert, failing, max_cuts):
         """Cuts F >= margin where the certificate failed, with the margin raised each time."""
+        pick = self.repair_angles(H, cert, failing, max_cuts)
+        if self.stalled:
+            return np.zeros((0, 0)), np.zeros(0)
+        return cuts.at_angles(H, pick, self.margin)
+
+    def repair_angles(self, H, cert, failing, max_cuts):
+        """The worst failing angles, to hold F >= self.margin (raised each time) from now on."""
         if cert.gamma_min_eig < 0 or not cert.gamma_symmetric:
-            return self._stall('Gamma is not symmetric PSD after projection')
+            self._stall('Gamma is not symmetric PSD after projection')
+            return np.zeros(0)
         if not len(failing):
-            return self._stall(f'certificate bound {cert.bound:.3g} without failing intervals')
+            self._stall(f'certificate bound {cert.bound:.3g} without failing intervals')
+            return np.zeros(0)
         scale = _scale_of(H)
         self.margin = max(_MARGIN_GROWTH * self.margin, self.eps + 2.0 * abs(cert.bound), 1e-9 * scale)
         if self.margin > 1e-2 * scale:
-            return self._stall(f'certificate bound {cert.bound:.3g}; margin {self.margin:.3g} needed '
-                               f'is too large')
+            self._stall(f'certificate bound {cert.bound:.3g}; margin {self.margin:.3g} needed is too large')
+            return np.zeros(0)
         lam = _lam_min(direct_hermitian(H, failing, derivative=False))
-        pick = failing[np.argsort(lam, kind='stable')[:max_cuts]]
-        return cuts.at_angles(H, pick, self.margin)
+        return failing[np.argsort(lam, kind='stable')[:max_cuts]]
 
     def _stall(self, reason):
         self.stalled = True

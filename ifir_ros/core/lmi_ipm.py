@@ -1,0 +1,312 @@
+"""Primal-dual interior-point method for convex QPs with small Hermitian PSD constraints.
+
+Problem::
+
+    minimise    0.5 x' P x + q' x
+    subject to  E x = 0
+                A_b(x) - C_b  >= 0    (Hermitian n x n, b = 0..nb-1: the LMIs)
+                lb <= x <= ub         (finite entries only)
+
+Method (CVXOPT's ``coneqp``, Vandenberghe 2010): Nesterov-Todd scaling, Mehrotra predictor-corrector,
+one step length for primal and dual, and the normal equations
+``K = P + A*(W^-1 . W^-1) A + diag(z / s)`` solved by Cholesky (the 3 or so equality rows by a
+Schur complement). The LMI operator ``A`` is supplied by the caller with ``apply``, ``adjoint``
+and ``schur``, so a structured problem (Theorem 1's trigonometric LMIs, :mod:`.lmi_map`) forms
+K from FFT-like sums instead of n_blocks dense rank updates.
+
+Operator protocol (``lmi``): ``n_blocks``, ``size``; ``apply(x) -> (nb, n, n)`` complex Hermitian;
+``adjoint(Z) -> (nv,)`` with ``<Z, A(x)> = x' adjoint(Z)`` (``<X, Y> = Re tr(XY)``);
+``schur(T) -> (nv, nv)`` the matrix of ``x -> adjoint(T A(x) T)`` for Hermitian PD blocks T.
+"""
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+from threadpoolctl import ThreadpoolController
+
+__all__ = ['IpmResult', 'solve_lmi_qp']
+
+_STEP_FRACTION = 0.99     # of the distance to the cone boundary
+_FACTOR_THREADS = 2       # BLAS threads for K's assembly and Cholesky (nv ~ 1800: 57 -> 39 ms)
+_BLAS = ThreadpoolController()
+_TRACE = bool(os.environ.get('IFIR_IPM_TRACE'))
+_MIN_STEP = 1e-6          # a shorter step means round-off has taken over
+_ACCEPT = 1e2             # the best iterate within this x the tolerances counts as 'optimal_inaccurate'
+_JITTER = 1e-13           # relative diagonal regularisation of K (its trace / nv)
+
+
+@dataclass(frozen=True)
+class IpmResult:
+    """Outcome of :func:`solve_lmi_qp`.
+
+    Attributes
+    ----------
+    x : (nv,) ndarray. Last iterate.
+    status : str. 'optimal'; 'optimal_inaccurate' (round-off stopped the iterations with the best
+        iterate within 100 x tol); 'max_iterations' or 'numerical_error: <what>'.
+    iterations : int.
+    gap : float. Complementarity <S, Z> + s'z at x.
+    primal_residual, dual_residual : float. Relative residual norms at x.
+    Z : (nb, n, n) ndarray. LMI multipliers (Hermitian PSD).
+    """
+
+    x: np.ndarray
+    status: str
+    iterations: int
+    gap: float
+    primal_residual: float
+    dual_residual: float
+    Z: np.ndarray
+
+    @property
+    def ok(self):
+        return self.status in ('optimal', 'optimal_inaccurate')
+
+
+def _herm(X):
+    return 0.5 * (X + np.conj(np.swapaxes(X, -1, -2)))
+
+
+def _ct(X):
+    return np.conj(np.swapaxes(X, -1, -2))
+
+
+def _inner(X, Y):
+    """Sum over blocks of Re tr(X Y) for Hermitian X, Y."""
+    return float(np.sum(np.real(X * np.swapaxes(Y, -1, -2))))
+
+
+class _Linear:
+    """The finite simple bounds as rows sgn * x[idx] - s = h, s >= 0."""
+
+    def __init__(self, lb, ub, nv):
+        lo, up = np.flatnonzero(np.isfinite(lb)), np.flatnonzero(np.isfinite(ub))
+        self.idx = np.concatenate([lo, up])
+        self.sgn = np.concatenate([np.ones(len(lo)), -np.ones(len(up))])
+        self.h = np.concatenate([lb[lo], -ub[up]])
+        self.nv = nv
+
+    def apply(self, x):
+        return self.sgn * x[self.idx]
+
+    def adjoint(self, z):
+        return np.bincount(self.idx, weights=self.sgn * z, minlength=self.nv)
+
+    def diag(self, w):
+        return np.bincount(self.idx, weights=w, minlength=self.nv)
+
+
+class _Scaling:
+    """Nesterov-Todd scaling of each LMI block: W = r r^H with r^H Z r = r^-1 S r^-H = diag(lam)."""
+
+    def __init__(self, S, Z):
+        Ls, Lz = np.linalg.cholesky(S), np.linalg.cholesky(Z)
+        U, lam, Vh = np.linalg.svd(_ct(Lz) @ Ls)
+        isq = 1.0 / np.sqrt(lam)
+        self.r = (Ls @ _ct(Vh)) * isq[:, None, :]
+        self.rti = (Lz @ U) * isq[:, None, :]            # r^-H
+        self.lam = lam
+        self.Winv = self.rti @ _ct(self.rti)
+
+    def scale_s(self, dS):
+        return _ct(self.rti) @ dS @ self.rti             # r^-1 dS r^-H
+
+    def scale_z(self, dZ):
+        return _ct(self.r) @ dZ @ self.r
+
+    def max_step(self, dS_scaled):
+        """Largest t with diag(lam) + t dS_scaled >= 0 (inf when none binds)."""
+        isq = 1.0 / np.sqrt(self.lam)
+        M = dS_scaled * isq[:, :, None] * isq[:, None, :]
+        w = np.linalg.eigvalsh(_herm(M))[:, 0]
+        worst = float(np.max(-w, initial=0.0))
+        return np.inf if worst <= 0 else 1.0 / worst
+
+
+def _lin_step(s, ds):
+    neg = ds < 0
+    return float(np.min(-s[neg] / ds[neg], initial=np.inf))
+
+
+def _normal_matrix(P, schur, diag):
+    """K = P + schur + diag(diag), built in place in ``schur``'s storage."""
+    schur += P
+    schur[np.diag_indices_from(schur)] += diag
+    return schur
+
+
+class _Kkt:
+    """Factored [K E'; E 0] for one iteration (K is overwritten)."""
+
+    def __init__(self, K, E):
+        d = np.diag_indices_from(K)
+        diag = K[d].copy()
+        jitter = _JITTER * max(float(np.sum(diag)) / len(K), 1e-300)
+        for _ in range(6):
+            K[d] = diag + jitter
+            try:
+                self.c = sla.cho_factor(K, lower=True, overwrite_a=True, check_finite=False)
+                break
+            except np.linalg.LinAlgError:
+                jitter *= 100.0
+        else:
+            raise np.linalg.LinAlgError('normal equations are not positive definite')
+        self.E = E
+        if len(E):
+            self.KiEt = sla.cho_solve(self.c, E.T, check_finite=False)
+            self.schur = sla.cho_factor(E @ self.KiEt, lower=True, check_finite=False)
+
+    def solve(self, r, re):
+        """dx with K dx + E' dnu = r, E dx = re; returns (dx, dnu)."""
+        y = sla.cho_solve(self.c, r, check_finite=False)
+        if not len(self.E):
+            return y, np.zeros(0)
+        dnu = sla.cho_solve(self.schur, self.E @ y - re, check_finite=False)
+        return y - self.KiEt @ dnu, dnu
+
+
+def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=1.0):
+    """Solve the problem of the module docstring.
+
+    Parameters
+    ----------
+    P : (nv, nv) ndarray. Symmetric positive semidefinite, best scaled to O(1) curvature.
+    q : (nv,) ndarray.
+    E : (ne, nv) ndarray. Equality rows (E x = 0); ne may be 0.
+    lmi : operator (see the module docstring), with right-hand sides ``lmi.C`` (nb, n, n).
+    lb, ub : (nv,) ndarray. Simple bounds (+-inf where absent).
+    tol : float. Relative primal and dual residuals at which the iterate is optimal.
+    gap_tol : float. Relative duality gap at which it is optimal: the cost's relative accuracy
+        (the LMIs hold strictly at every iterate, up to the primal residual).
+    max_iter : int.
+    mu0 : float. Complementarity of the (centred) starting point.
+
+    Returns
+    -------
+    IpmResult
+    """
+    nv = len(q)
+    E = np.asarray(E, float).reshape(-1, nv)
+    lin = _Linear(np.asarray(lb, float), np.asarray(ub, float), nv)
+    n = lmi.size
+    eye = np.eye(n)
+    q_norm = max(1.0, float(np.linalg.norm(q)))
+    x, nu, S, Z, s, z = _initial_point(P, q, E, lmi, lin, eye, mu0)
+    status, it = 'max_iterations', 0
+    gap, pres, dres = np.inf, np.inf, np.inf
+    best = None                     # (measure, x, Z, gap, pres, dres): returned if the end stalls
+    C = lmi.C
+    degree = lmi.n_blocks * n + len(lin.h)
+    data_norm = max(1.0, np.sqrt(np.sum(np.abs(C) ** 2) + lin.h @ lin.h))
+    for it in range(1, max_iter + 1):
+        rd = P @ x + q + E.T @ nu - lmi.adjoint(Z) - lin.adjoint(z)
+        re = E @ x
+        rpM = lmi.apply(x) - S - C
+        rpl = lin.apply(x) - s - lin.h
+        gap = _inner(S, Z) + float(s @ z)
+        pcost = 0.5 * x @ (P @ x) + q @ x
+        pres = np.sqrt(np.sum(np.abs(rpM) ** 2) + rpl @ rpl + re @ re) / data_norm
+        dres = float(np.linalg.norm(rd)) / q_norm
+        measure = max(pres / tol, dres / tol, gap / max(1.0, abs(pcost)) / gap_tol)   # <= 1: optimal
+        if best is None or measure < best[0]:
+            best = (measure, x, Z, gap, pres, dres)
+        if measure <= 1.0:
+            status = 'optimal'
+            break
+        try:
+            sc = _Scaling(S, Z)
+            with _BLAS.limit(limits=_FACTOR_THREADS, user_api='blas'):
+                kkt = _Kkt(_normal_matrix(P, lmi.schur(sc.Winv), lin.diag(z / s)), E)
+        except np.linalg.LinAlgError as exc:
+            status = f'numerical_error: {exc}'
+            break
+        step = _Step(P, E, lmi, lin, sc, kkt, rd, re, rpM, rpl, S, Z, s, z)
+        d, a = step.mehrotra(gap / degree, degree, eye)
+        if a < _MIN_STEP:
+            status = f'numerical_error: step {a:.2g}'
+            break
+        if _TRACE:
+            print(f'    it {it:2d} pcost {pcost:.9g} gap {gap:.3e} pres {pres:.2e} dres {dres:.2e} '
+                  f'step {a:.3f} blocks {lmi.n_blocks}')
+        x, nu = x + a * d[0], nu + a * d[1]
+        S, Z = _herm(S + a * d[2]), _herm(Z + a * d[3])
+        s, z = s + a * d[4], z + a * d[5]
+    if status != 'optimal' and best is not None and best[0] <= _ACCEPT:
+        status = 'optimal_inaccurate'      # round-off ended the iterations just short of tol
+    if status != 'optimal' and best is not None:
+        _, x, Z, gap, pres, dres = best
+    return IpmResult(x=x, status=status, iterations=it, gap=float(gap), primal_residual=float(pres),
+                     dual_residual=float(dres), Z=Z)
+
+
+class _Step:
+    """Newton directions of one iteration (one factorisation, two right-hand sides)."""
+
+    def __init__(self, P, E, lmi, lin, sc, kkt, rd, re, rpM, rpl, S, Z, s, z):
+        self.P, self.E, self.lmi, self.lin, self.sc, self.kkt = P, E, lmi, lin, sc, kkt
+        self.rd, self.re, self.rpM, self.rpl = rd, re, rpM, rpl
+        self.S, self.Z, self.s, self.z = S, Z, s, z
+
+    def newton(self, rcM, rcl):
+        """Directions for complementarity right-hand sides dS + W dZ W = rcM, ds + (s/z) dz = rcl.
+
+        The other rows are eliminated: dS = A dx + rpM, dZ = W^-1 (rcM - dS) W^-1 (likewise for
+        the bounds), leaving the normal equations in dx.
+        """
+        lmi, lin, Wi = self.lmi, self.lin, self.sc.Winv
+        zs = self.z / self.s
+        tM = Wi @ (rcM - self.rpM) @ Wi
+        tl = zs * (rcl - self.rpl)
+        dx, dnu = self.kkt.solve(-self.rd + lmi.adjoint(tM) + lin.adjoint(tl), -self.re)
+        Adx, Gdx = lmi.apply(dx), lin.apply(dx)
+        return dx, dnu, Adx + self.rpM, tM - Wi @ Adx @ Wi, Gdx + self.rpl, tl - zs * Gdx
+
+    def to_boundary(self, d):
+        """Largest step keeping S, Z, s, z in their cones."""
+        sc = self.sc
+        return min(sc.max_step(sc.scale_s(d[2])), sc.max_step(sc.scale_z(d[3])),
+                   _lin_step(self.s, d[4]), _lin_step(self.z, d[5]))
+
+    def mehrotra(self, mu, degree, eye):
+        """Predictor, centring sigma = (mu_aff / mu)^3, and the combined step with the corrector."""
+        S, Z, s, z = self.S, self.Z, self.s, self.z
+        aff = self.newton(-S, -s)
+        a = min(1.0, self.to_boundary(aff))
+        mu_aff = (_inner(S + a * aff[2], Z + a * aff[3]) + float((s + a * aff[4]) @ (z + a * aff[5]))) / degree
+        sigma = min(1.0, max(0.0, mu_aff / mu)) ** 3
+        d = self._corrected(aff, sigma * mu, eye)
+        return d, min(1.0, _STEP_FRACTION * self.to_boundary(d))
+
+    def _corrected(self, pred, target, eye):
+        """Direction with centring target sigma mu and the second-order term of ``pred``.
+
+        In the scaled space S and Z are both diag(lam); the Jordan product lam o X = R is solved
+        entry-wise, X_ij = 2 R_ij / (lam_i + lam_j).
+        """
+        sc, s, z = self.sc, self.s, self.z
+        dSa, dZa = sc.scale_s(pred[2]), sc.scale_z(pred[3])
+        lam = sc.lam
+        R = target * eye - 0.5 * (dSa @ dZa + dZa @ dSa)
+        n = len(eye)
+        R[:, np.arange(n), np.arange(n)] -= lam ** 2
+        X = 2.0 * R / (lam[:, :, None] + lam[:, None, :])
+        return self.newton(_herm(sc.r @ X @ _ct(sc.r)), (target - s * z - pred[4] * pred[5]) / z)
+
+
+def _initial_point(P, q, E, lmi, lin, eye, mu0):
+    """Centred start: x minimises the cost on E x = 0; S = A(x) - C and s alike, shifted into their
+    cones by 1 + their depth outside (the infeasible method removes the shift); Z = mu0 S^-1."""
+    kkt = _Kkt(P.copy(), E)
+    x, nu = kkt.solve(-q, np.zeros(len(E)))
+    S = _herm(lmi.apply(x) - lmi.C)
+    s = lin.apply(x) - lin.h
+    S, s = _shifted(S, s, eye)
+    return x, nu, S, mu0 * _herm(np.linalg.inv(S)), s, mu0 / s
+
+
+def _shifted(S, s, eye, margin=1.0):
+    depth = -min(float(np.linalg.eigvalsh(S)[:, 0].min()), float(np.min(s, initial=np.inf)))
+    if depth >= -margin:
+        return S + (margin + depth) * eye, s + (margin + depth)
+    return S, s

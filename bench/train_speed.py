@@ -1,6 +1,6 @@
 """Training speed benchmark: synthetic flexible plant -> VRFT -> Gram -> passive iFIR -> certificate.
 
-Run:  .venv/bin/python bench/train_speed.py [--skip-osqp] [--osqp-limit SECONDS]
+Run:  .venv/bin/python bench/train_speed.py [--skip-osqp] [--osqp-limit SECONDS] [--compare-exchange]
 
 Uses the real pipeline: ``vrft.resample`` (mean), ``vrft.virtual_error`` with
 ``ReferenceModel.first_order(0.05)``, ``gram.ifir_gram``, ``synthesis.synthesize_ifir``.
@@ -156,6 +156,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument('--skip-osqp', action='store_true')
     ap.add_argument('--osqp-limit', type=float, default=5.0)
+    ap.add_argument('--compare-exchange', action='store_true',
+                    help='also train the simulated Cartesian cases with the exchange method alone (slow)')
     ap.add_argument('--thread-child', action='store_true', help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.thread_child:
@@ -192,12 +194,37 @@ def main():
 
     print('== MIMO 3x3 m=200, N=12000 at 200 Hz (60 s of 1 kHz data)')
     tp, ex = prepare(3, 60.0, 200)
-    t, res = run('passive (default: exchange through the dual, daqp)', tp, ex['gram'], SynthesisOptions())
+    t, res = run('passive (default options: eps 1e-4, M 1000; method auto)', tp, ex['gram'], SynthesisOptions())
     td = dense_lstsq_seconds(ex, 200)
     ru = synthesize_ifir(ex['gram'], SynthesisOptions(enforce_passivity=False))
     print(f'  (a) dense-regressor lstsq: {td:.3f} s = {td / (t["gram"] + ru.timings["solve"]):.1f}x our gram + solve')
     if not args.skip_osqp:
         osqp_line(ex['gram'], res, args.osqp_limit, 'MIMO')
+    simulated_cartesian(args.compare_exchange)
+
+
+def simulated_cartesian(compare_exchange):
+    """The Cartesian experiments' training: 60 s of probing the simulated FR3 (the MuJoCo model with
+    the libfranka pipeline), then each experiment's trainer section (m = 200, eps = 1 N s/m, M = 400)."""
+    from ifir_ros.core.training import train
+    from ifir_ros.experiment.run import load_setup, probe
+    import tempfile
+    setups = [load_setup(name) for name in ('cartesian_mimo_mr1', 'cartesian_mimo_mr2')]
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        data = probe(setups[0], tmp, say=lambda line: None)
+        print(f'== MIMO 3x3 m=200 on 60 s of simulated Cartesian probing ({time.perf_counter() - t0:.1f} s to simulate)')
+    for setup in setups:
+        for label, method in [('auto', 'auto')] + ([('exchange only', 'dual')] if compare_exchange else []):
+            cfg = setup.trainer
+            ifir_only = type(cfg)(dict(cfg.values, baselines=[], **{'passivity.method': method}))
+            report = train(data, ifir_only).report['controllers']['ifir']
+            tm = report['timings']
+            stages = ', '.join(f'{k} {tm[k]:.4f}' for k in ('resample', 'virtual_error', 'gram', 'solve', 'cuts',
+                                                            'certificate') if k in tm)
+            print(f'{setup.name} ({label}): total {report["seconds"]:.3f} s | {stages}')
+            print(f'    status {report["status"]}, solver {report["solver"]}, rounds {report["rounds"]}, '
+                  f'cost {report["objective"]:.8g}')
 
 
 if __name__ == '__main__':

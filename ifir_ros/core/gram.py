@@ -248,6 +248,8 @@ def _accumulate(e1, e2, u, m, ts, segments, valid):
     n_rows = 0
     same = e1 is e2
     integ = {}
+    d12_sum = np.zeros((m, m, nc, nc))           # the block assembly is linear: sum runs first
+    d21_sum = d12_sum if same else np.zeros((m, m, nc, nc))
     for s0, t0, t1 in _usable_runs(n_samples, m, segments, valid):
         if s0 not in integ:                               # integral summed from the segment start
             s1 = next((s for s in _segment_starts(segments, n_samples) if s > s0), n_samples)
@@ -257,9 +259,9 @@ def _accumulate(e1, e2, u, m, ts, segments, valid):
         i2 = i1 if same else i2
         x1, x2 = e1[t0 - m + 1:t1 + 1], e2[t0 - m + 1:t1 + 1]
         s1r, s2r = i1[t0 - s0:t1 - s0 + 1], i2[t0 - s0:t1 - s0 + 1]
-        d12 = _upper_diagonals(x1, x2, m)
-        d21 = d12 if same else _upper_diagonals(x2, x1, m)
-        R[:m * nc, :m * nc] += _assemble_blocks(d12, d21, m)
+        d12_sum += _upper_diagonals(x1, x2, m)
+        if not same:
+            d21_sum += _upper_diagonals(x2, x1, m)
         # sum e1(t-k) s2(t)' and sum s1(t) e2(t-l)'
         c_s2 = _lag_corr(s2r, x1, m)                      # [k, a, q] = sum s2_a e1_q(t-k)
         R[:m * nc, m * nc:] += c_s2.transpose(0, 2, 1).reshape(m * nc, nc)
@@ -272,4 +274,5 @@ def _accumulate(e1, e2, u, m, ts, segments, valid):
             b[:, m * nc:] += ur.T @ s2r
             uu += np.sum(ur ** 2, axis=0)
         n_rows += t1 - t0 + 1
+    R[:m * nc, :m * nc] = _assemble_blocks(d12_sum, d21_sum, m)
     return {'R': R, 'b': b, 'uu': uu, 'n': n_rows}

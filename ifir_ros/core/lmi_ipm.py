@@ -7,30 +7,32 @@ Problem::
                 A_b(x) - C_b  >= 0    (Hermitian n x n, b = 0..nb-1: the LMIs)
                 lb <= x <= ub         (finite entries only)
 
-Method (CVXOPT's ``coneqp``, Vandenberghe 2010): Nesterov-Todd scaling, Mehrotra predictor-corrector,
-one step length for primal and dual, and the normal equations
-``K = P + A*(W^-1 . W^-1) A + diag(z / s)`` solved by Cholesky (the 3 or so equality rows by a
-Schur complement). The LMI operator ``A`` is supplied by the caller with ``apply``, ``adjoint``
+Method (as CVXOPT's ``coneqp``, Vandenberghe 2010): infeasible primal-dual path following with
+Nesterov-Todd scaling, Mehrotra predictor-corrector, one step length for primal and dual, and the
+normal equations ``K = P + A*(W^-1 . W^-1) A + diag(z / s)`` solved by Cholesky (the few equality
+rows by a Schur complement). The start is centred (Z = mu0 S^-1) at the cost's minimiser with S
+shifted into the cones: on the Cartesian problems it took 20 iterations where CVXOPT's start took 26. The LMI operator ``A`` is supplied by the caller with ``apply``, ``adjoint``
 and ``schur``, so a structured problem (Theorem 1's trigonometric LMIs, :mod:`.lmi_map`) forms
 K from FFT-like sums instead of n_blocks dense rank updates.
 
 Operator protocol (``lmi``): ``n_blocks``, ``size``; ``apply(x) -> (nb, n, n)`` complex Hermitian;
 ``adjoint(Z) -> (nv,)`` with ``<Z, A(x)> = x' adjoint(Z)`` (``<X, Y> = Re tr(XY)``);
-``schur(T) -> (nv, nv)`` the matrix of ``x -> adjoint(T A(x) T)`` for Hermitian PD blocks T.
+``schur(T) -> (nv, nv)`` the matrix of ``x -> adjoint(T A(x) T)`` for Hermitian PD blocks T (only
+its lower triangle is read; the solver overwrites it).
 """
-import os
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
 from threadpoolctl import ThreadpoolController
 
+from .passivity import lam_min_3x3
+
 __all__ = ['IpmResult', 'solve_lmi_qp']
 
 _STEP_FRACTION = 0.99     # of the distance to the cone boundary
 _FACTOR_THREADS = 2       # BLAS threads for K's assembly and Cholesky (nv ~ 1800: 57 -> 39 ms)
 _BLAS = ThreadpoolController()
-_TRACE = bool(os.environ.get('IFIR_IPM_TRACE'))
 _MIN_STEP = 1e-6          # a shorter step means round-off has taken over
 _ACCEPT = 1e2             # the best iterate within this x the tolerances counts as 'optimal_inaccurate'
 _JITTER = 1e-13           # relative diagonal regularisation of K (its trace / nv)
@@ -118,8 +120,12 @@ class _Scaling:
     def max_step(self, dS_scaled):
         """Largest t with diag(lam) + t dS_scaled >= 0 (inf when none binds)."""
         isq = 1.0 / np.sqrt(self.lam)
-        M = dS_scaled * isq[:, :, None] * isq[:, None, :]
-        w = np.linalg.eigvalsh(_herm(M))[:, 0]
+        M = _herm(dS_scaled * isq[:, :, None] * isq[:, None, :])
+        if M.shape[1] == 3:
+            lam, err = lam_min_3x3(M)
+            w = lam - err                          # a lower bound: the step stays inside
+        else:
+            w = np.linalg.eigvalsh(M)[:, 0]
         worst = float(np.max(-w, initial=0.0))
         return np.inf if worst <= 0 else 1.0 / worst
 
@@ -130,7 +136,7 @@ def _lin_step(s, ds):
 
 
 def _normal_matrix(P, schur, diag):
-    """K = P + schur + diag(diag), built in place in ``schur``'s storage."""
+    """K = P + schur + diag(diag) in ``schur``'s storage (the lower triangle is what counts)."""
     schur += P
     schur[np.diag_indices_from(schur)] += diag
     return schur
@@ -146,7 +152,9 @@ class _Kkt:
         for _ in range(6):
             K[d] = diag + jitter
             try:
-                self.c = sla.cho_factor(K, lower=True, overwrite_a=True, check_finite=False)
+                # K.T is the Fortran-ordered matrix LAPACK wants (no copy); its upper triangle is
+                # K's lower one, the only part the caller must have written.
+                self.c = sla.cho_factor(K.T, lower=False, overwrite_a=True, check_finite=False)
                 break
             except np.linalg.LinAlgError:
                 jitter *= 100.0
@@ -166,7 +174,7 @@ class _Kkt:
         return y - self.KiEt @ dnu, dnu
 
 
-def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=1.0):
+def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=1.0, x0=None):
     """Solve the problem of the module docstring.
 
     Parameters
@@ -181,6 +189,8 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
         (the LMIs hold strictly at every iterate, up to the primal residual).
     max_iter : int.
     mu0 : float. Complementarity of the (centred) starting point.
+    x0 : (nv,) ndarray, optional. Primal start; by default the minimiser of the cost on E x = 0
+        (a caller that knows P's structure can supply it for less than a dense factorisation).
 
     Returns
     -------
@@ -192,7 +202,8 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
     n = lmi.size
     eye = np.eye(n)
     q_norm = max(1.0, float(np.linalg.norm(q)))
-    x, nu, S, Z, s, z = _initial_point(P, q, E, lmi, lin, eye, mu0)
+    with _BLAS.limit(limits=_FACTOR_THREADS, user_api='blas'):
+        x, nu, S, Z, s, z = _initial_point(P, q, E, lmi, lin, eye, mu0, x0)
     status, it = 'max_iterations', 0
     gap, pres, dres = np.inf, np.inf, np.inf
     best = None                     # (measure, x, Z, gap, pres, dres): returned if the end stalls
@@ -226,9 +237,6 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
         if a < _MIN_STEP:
             status = f'numerical_error: step {a:.2g}'
             break
-        if _TRACE:
-            print(f'    it {it:2d} pcost {pcost:.9g} gap {gap:.3e} pres {pres:.2e} dres {dres:.2e} '
-                  f'step {a:.3f} blocks {lmi.n_blocks}')
         x, nu = x + a * d[0], nu + a * d[1]
         S, Z = _herm(S + a * d[2]), _herm(Z + a * d[3])
         s, z = s + a * d[4], z + a * d[5]
@@ -294,11 +302,13 @@ class _Step:
         return self.newton(_herm(sc.r @ X @ _ct(sc.r)), (target - s * z - pred[4] * pred[5]) / z)
 
 
-def _initial_point(P, q, E, lmi, lin, eye, mu0):
-    """Centred start: x minimises the cost on E x = 0; S = A(x) - C and s alike, shifted into their
-    cones by 1 + their depth outside (the infeasible method removes the shift); Z = mu0 S^-1."""
-    kkt = _Kkt(P.copy(), E)
-    x, nu = kkt.solve(-q, np.zeros(len(E)))
+def _initial_point(P, q, E, lmi, lin, eye, mu0, x0):
+    """Centred start: x = x0 or the cost's minimiser on E x = 0; S = A(x) - C and s alike, shifted
+    into their cones by 1 + their depth outside (the infeasible method removes the shift); Z = mu0 S^-1."""
+    if x0 is None:
+        x, nu = _Kkt(P.copy(), E).solve(-q, np.zeros(len(E)))
+    else:
+        x, nu = np.array(x0, float), np.zeros(len(E))
     S = _herm(lmi.apply(x) - lmi.C)
     s = lin.apply(x) - lin.h
     S, s = _shifted(S, s, eye)

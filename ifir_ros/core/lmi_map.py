@@ -60,6 +60,7 @@ class Theorem1Map:
                 rest &= ~on
         self._direct = np.flatnonzero(rest)
         self._D = np.exp(-1j * np.outer(self._d, self.angles[self._direct]))   # (3m - 2, n_direct)
+        self._K = None
 
     def extended(self, angles, levels):
         """The same map with more angles; its first n_blocks blocks are this map's."""
@@ -107,7 +108,12 @@ class Theorem1Map:
         return out
 
     def schur(self, T):
-        """(nv, nv) matrix of x -> adjoint(T A(x) T), blocks T Hermitian."""
+        """(nv, nv) matrix of x -> adjoint(T A(x) T), blocks T Hermitian: its LOWER TRIANGLE.
+
+        The matrix is symmetric and the interior-point method's Cholesky reads the lower triangle
+        only, so the upper one is not written; the storage is reused from call to call (a fresh
+        26 MB array per iteration cost its page faults).
+        """
         m, nc = self.m, self.nc
         n2 = nc * nc
         TF = T[1:]
@@ -118,10 +124,13 @@ class Theorem1Map:
         sums = self._phase_sums(prods)
         U = 2.0 * np.ascontiguousarray(sums[m - 1:, :n4].real)           # lags k + l = 0..2m-2
         V = 2.0 * np.ascontiguousarray(sums[:2 * m - 1, n4:].real)       # lags k - l = -(m-1)..m-1
-        K = np.empty((self.nv, self.nv))
+        if self._K is None:
+            self._K = np.zeros((self.nv, self.nv))
+        K = self._K
         block = K[:self.nh, :self.nh].reshape(m, n2, m, n2)
-        np.add(_hankel_view(U, m, n2), _toeplitz_view(V, m, n2), out=block)
-        K[:self.nh, self.nh:] = 0.0
+        hank, toep = _hankel_view(U, m, n2), _toeplitz_view(V, m, n2)
+        for k in range(m):                   # block rows k, columns l <= k: the lower triangle
+            np.add(hank[k, :, :k + 1], toep[k, :, :k + 1], out=block[k, :, :k + 1])
         K[self.nh:, :self.nh] = 0.0
         K[self.nh:, self.nh:] = _gamma_schur(T[0])
         return K

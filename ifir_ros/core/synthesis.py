@@ -47,6 +47,7 @@ _NEWTON_STEPS = 4              # safeguarded Newton steps refining each search-g
 _MARGIN_GROWTH = 2.0           # local eps multiplier after a failed certificate
 _SAMPLE_DEPTH = 0.05           # sampled-row cuts go deep_cut * this beyond eps (measured: ends the tail)
 _IPM_ROUNDS = 4                # interior-point solves at most (each ~20 iterations)
+_IPM_FEAS_TOL = 1e-8           # relative residuals (F >= eps I holds to this x ||levels||)
 _IPM_GAP_TOL = 1e-4            # relative duality gap; measured on cartesian_mimo_mr2: cost within
                                # 3e-6 of the 1e-6 solution, 3 fewer iterations (every iterate is
                                # strictly inside the LMIs, so stopping early never costs passivity)
@@ -238,7 +239,7 @@ class _Layout:
         self.nc, self.m = gram.nc, gram.m
         self.p = gram.n_params
         self.nv = self.nc * self.p
-        nc, m, p = self.nc, self.m, self.p
+        nc, m = self.nc, self.m
         k = np.arange(m)
         hb = options.rho0 * options.rho ** k / nc
         blocks_lb, blocks_ub = [], []
@@ -691,8 +692,9 @@ def lmi_angles(m, options):
 def _passive_ipm(gram, R, lay, options, extra_angles=()):
     """Theorem 1's sampled LMIs solved as exact 3x3 cones by the interior-point method (:mod:`.lmi_ipm`).
 
-    The LMIs start at :func:`lmi_angles` and ``extra_angles`` (the cuts of an exchange method that
-    handed over). Should the certificate fail, the dips of lambda_min F below eps on the search
+    The LMIs start at :func:`lmi_angles` and ``extra_angles`` (the cut angles of an exchange
+    method that handed over; its iterate, the unconstrained fit or close to it, is no better a
+    start than the IPM's own, measured). Should the certificate fail, the dips of lambda_min F below eps on the search
     grid (:func:`find_dips`) join at eps and the certificate's failing angles at a raised margin,
     and the problem is solved again (a new round).
     """
@@ -705,9 +707,13 @@ def _passive_ipm(gram, R, lay, options, extra_angles=()):
     # The cost scaled to unit mean curvature: the IPM's starting point and tolerances are then
     # on the scale of F (the solution does not change).
     scale = max(float(np.trace(R)) / len(R), 1e-300)
-    P = sla.block_diag(*([R / scale] * lay.nc))[np.ix_(perm, perm)]
+    # blockdiag(R, ..., R) in the operator's order (k, i, j), Gamma as k = m: delta_ia R[(k, j), (l, b)]
+    R4 = (R / scale).reshape(lay.m + 1, lay.nc, lay.m + 1, lay.nc)
+    P = np.einsum('kjlb,ia->kijlab', R4, np.eye(lay.nc)).reshape(lay.nv, lay.nv)
     q = -gram.b.ravel()[perm] / scale
     E, lb, ub = lay.E[:, perm], lay.lb[perm], lay.ub[perm]
+    L = _cholesky(R)                        # the unconstrained fit, block by block: the IPM's start
+    x_free = sla.cho_solve((L, True), gram.b.T, check_finite=False).T.ravel()[perm]
     n_search = search_intervals(lay.m, options)
     tol_f = options.eps * _VIOLATION_FRACTION
 
@@ -716,7 +722,8 @@ def _passive_ipm(gram, R, lay, options, extra_angles=()):
     x, cert, rounds = None, None, 0
     for rounds in range(1, min(options.max_rounds, _IPM_ROUNDS) + 1):
         t0 = time.perf_counter()
-        res = solve_lmi_qp(P, q, E, op, lb, ub, tol=options.tol, gap_tol=_IPM_GAP_TOL)
+        res = solve_lmi_qp(P, q, E, op, lb, ub, tol=max(options.tol, _IPM_FEAS_TOL), gap_tol=_IPM_GAP_TOL,
+                           x0=x_free)
         timings['solve'] += time.perf_counter() - t0
         if not res.ok:
             state.status = f'solver_failed: {res.status}'

@@ -26,6 +26,9 @@ TRAINER_SCHEMA = Schema('trainer', (
           min=0.0, max=1.0, min_exclusive=True, max_exclusive=True),
     Param('passivity.certificate_grid', 'int', 65536, 'dense grid of the passivity certificate', min=1024),
     Param('passivity.max_rounds', 'int', 40, 'exchange / cutting-plane rounds before giving up', min=1),
+    Param('passivity.method', 'string', 'auto', 'auto: exchange method, handed to the interior-point '
+          'method when many constraints bind (MIMO); dual / primal: exchange method only; ipm: '
+          'interior-point method on the sampled LMIs', choices=('auto', 'dual', 'primal', 'ipm')),
     Param('baselines', 'string[]', ['pid'], 'also train any of: pid, ifir_unconstrained'),
     Param('solver', 'string', 'daqp', 'QP backend', choices=('daqp', 'osqp', 'piqp', 'clarabel')),
     Param('ridge', 'double', 0.0, 'ridge regularisation added to the Gram matrix (relative to its trace/p)',

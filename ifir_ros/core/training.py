@@ -191,7 +191,7 @@ def _train_ifir(name, gram, config, passive, stage_times, cond, ridge, say):
     options = SynthesisOptions(
         enforce_passivity=passive, eps=config['passivity.eps'], grid_M=config['passivity.grid_M'],
         rho0=config['passivity.rho0'], rho=config['passivity.rho'], ridge=ridge,
-        solver=config['solver'], max_rounds=config['passivity.max_rounds'],
+        solver=config['solver'], method=config['passivity.method'], max_rounds=config['passivity.max_rounds'],
         certificate_grid=config['passivity.certificate_grid'])
     say(f'{name}: solving ({"passive" if passive else "unconstrained"}, solver {options.solver})')
     sol = synthesize_ifir(gram, options)

@@ -21,8 +21,10 @@ def test_twist_stamped_reference_is_tracked_in_realtime(tmp_path):
     save_controller(tmp_path / 'pi3.yaml', ifir_spec(100.0, 1000.0, nc=3))
     params = write_params(tmp_path / 'p.yaml', {
         'bridge': dict(BRIDGE, pose='cartesian_train', payload='none'),
-        'controller': {'space': 'cartesian', 'reference_stamped': True,
-                       'controller_file': str(tmp_path / 'pi3.yaml')}})
+        # Generous staleness limits: this test is about the TwistStamped path, not the timeouts
+        # (tested below); a scheduling stall on a loaded CI machine must not become a safe torque.
+        'controller': {'space': 'cartesian', 'reference_stamped': True, 'state_timeout': 0.2,
+                       'reference_timeout': 2.0, 'controller_file': str(tmp_path / 'pi3.yaml')}})
     graph = Graph(tmp_path, params)
     v_ref = np.array([0.0, 0.04, -0.03])
     try:

@@ -281,7 +281,7 @@ def test_mimo3_interior_point_reaches_the_exchange_optimum_and_theorem1():
     opts = dict(eps=1e-3, rho0=2.0, rho=0.95, max_rounds=80)
     ipm = synthesize_ifir(g, SynthesisOptions(method='ipm', **opts))
     cuts = synthesize_ifir(g, SynthesisOptions(method='dual', deep_cut=0.0, prune_rounds=0, **opts))
-    assert ipm.status == cuts.status == 'certified' and ipm.solver.endswith('/ipm')
+    assert ipm.status == cuts.status == 'certified' and ipm.solver == 'ipm'
     assert ipm.objective == pytest.approx(cuts.objective, rel=1e-4)
     assert certify(ipm.H, ipm.Gamma).certified
     M = SynthesisOptions().grid_M
@@ -305,7 +305,7 @@ def test_auto_hands_a_large_working_set_to_the_interior_point_method(monkeypatch
     opts = dict(eps=1e-3, rho0=2.0, rho=0.95)
     auto = synthesize_ifir(g, SynthesisOptions(**opts))
     ipm = synthesize_ifir(g, SynthesisOptions(method='ipm', **opts))
-    assert auto.solver == 'auto: dual, then ipm' and auto.status == 'certified'
+    assert auto.solver == 'auto: daqp/dual, then ipm' and auto.status == 'certified'
     assert auto.rounds >= 2
     assert auto.objective == pytest.approx(ipm.objective, rel=1e-5)
 
@@ -314,3 +314,21 @@ def test_siso_auto_stays_with_the_exchange_method(siso):
     """SISO rows are exact, so the exchange method is never handed over."""
     res = synthesize_ifir(siso[0], SynthesisOptions(eps=1e-3, grid_M=64))
     assert res.solver == 'daqp/dual'
+
+
+def test_interior_point_rounds_repair_dips_between_its_lmis():
+    """With Theorem 1's 9 samples alone (ipm_grid_factor=0) the first interior-point optimum dips
+    below 0 between them (as in the exchange method's regression above); the dips join as lifted
+    LMIs and a later solve is certified, also on a 2^20 grid."""
+    rng = np.random.default_rng(11)
+    n, m = 4000, 60
+    e = rng.standard_normal(n)
+    k = np.arange(m)
+    h = 0.9 ** k * np.cos(1.3 * k) * 2.0
+    h[0] = 0.2
+    u = np.convolve(e, h)[:n] + 0.01 * rng.standard_normal(n)
+    g = dense_gram(e, u, m, TS)
+    res = synthesize_ifir(g, SynthesisOptions(eps=1e-3, grid_M=8, method='ipm', ipm_grid_factor=0))
+    assert res.status == 'certified' and res.rounds > 1 and res.solver == 'ipm'
+    assert min_eig_grid(res.H, 2 ** 20)[1].min() >= 0.0
+    assert res.certificate.bound <= min_eig_grid(res.H, 2 ** 20)[1].min()

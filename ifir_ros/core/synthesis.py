@@ -26,6 +26,14 @@ aimed exactly at eps zig-zag (Kelley) and never met the loop's tolerance within 
 aimed at eps (1 + deep_cut) end the loop in ~25-30 rounds for a cost ~deep_cut * eps * dJ/deps
 higher. The dual engine drops rows idle for ``prune_rounds`` solves and warm-starts DAQP from
 the previous multipliers, which keeps each round's DAQP work bounded by the active set.
+
+When many directions bind (second-order M_r: F pinned at eps over most of [0.5, pi], ~1200 active
+cuts for 1809 variables) each DAQP round costs ~1.5 s and 40 rounds 46 s. The third method,
+``ipm``, imposes the sampled LMIs exactly as Hermitian 3x3 cones (no eigenvector linearisation,
+so no zig-zag) in a primal-dual interior-point method whose normal matrix Theorem 1's structure
+assembles in O(m^2 nc^4) (:mod:`.lmi_map`): 15-30 iterations of one dense Cholesky each, 2 s on
+that case. ``auto`` starts with ``dual`` and hands MIMO problems over once the working set outgrows
+max(nv/8, 300) rows.
 """
 import time
 from dataclasses import dataclass, field, replace
@@ -46,7 +54,8 @@ _VIOLATION_FRACTION = 1e-2    # an F row counts as violated below eps (1 - this)
 _NEWTON_STEPS = 4              # safeguarded Newton steps refining each search-grid minimum
 _MARGIN_GROWTH = 2.0           # local eps multiplier after a failed certificate
 _SAMPLE_DEPTH = 0.05           # sampled-row cuts go deep_cut * this beyond eps (measured: ends the tail)
-_IPM_ROUNDS = 4                # interior-point solves at most (each ~20 iterations)
+_IPM_ROUNDS = 6                # interior-point solves at most (each ~15-30 iterations)
+_DIP_LIFT = 2.0                # level of a dip's new LMI: eps + this x the dip's depth below eps
 _IPM_FEAS_TOL = 1e-8           # relative residuals (F >= eps I holds to this x ||levels||)
 _IPM_GAP_TOL = 1e-4            # relative duality gap; measured on cartesian_mimo_mr2: cost within
                                # 3e-6 of the 1e-6 solution, 3 fewer iterations (every iterate is
@@ -67,7 +76,7 @@ class SynthesisOptions:
     grid_M : int >= 2. Theorem 1's M (sampled points q pi / M, q = 0..M).
     rho0 : float >= 1, rho : float in (0, 1). Bounds ||H_k||_2 <= rho0 rho^k.
     ridge : float >= 0. Adds ridge * trace(R)/p * I to R (relative, so scale-free).
-    solver : {'daqp', 'osqp', 'piqp', 'clarabel'}. QP backend.
+    solver : {'daqp', 'osqp', 'piqp', 'clarabel'}. QP backend of the exchange method ('ipm' has its own).
     method : {'auto', 'primal', 'dual', 'ipm'}. 'dual': exchange method solved through its small
         dual (P factored once); 'primal': one full QP per round on the backend; 'ipm': Theorem 1's
         sampled LMIs as exact Hermitian cones in a structured interior-point method
@@ -155,7 +164,7 @@ class SynthesisResult:
     rounds : int. Solves performed.
     n_constraints : int. Rows in the last solve (box rows counted only where explicit).
     timings : dict. Seconds by stage ('solve', 'certificate', 'cuts').
-    solver : str. e.g. 'daqp/dual'.
+    solver : str. 'daqp/dual' (backend/method), 'ipm', or 'auto: daqp/dual, then ipm' after a hand-over.
     """
 
     H: np.ndarray
@@ -649,10 +658,7 @@ def _passive(gram, R, options):
         C, d = cuts.violated(x, H, G)
         if not len(d):
             # Nothing violated beyond tolerance: certify the projected controller.
-            Hf, Gf = _finalise(lay, x)
-            t2 = time.perf_counter()
-            cert, failing = certify_detail(Hf, Gf, options.certificate_grid)
-            timings['certificate'] += time.perf_counter() - t2
+            Hf, cert, failing = _certified(lay, x, options, timings)
             if cert.certified:
                 state.status = 'certified'
                 break
@@ -664,7 +670,7 @@ def _passive(gram, R, options):
         if engine.n_rows > switch_at:
             res = _passive_ipm(gram, R, lay, options, extra_angles=cuts.f_angles)
             merged = {k: timings[k] + res.timings[k] for k in timings}
-            return replace(res, rounds=rounds + res.rounds, timings=merged, solver='auto: dual, then ipm')
+            return replace(res, rounds=rounds + res.rounds, timings=merged, solver=f'auto: {options.solver}/dual, then ipm')
     else:
         state.status = f'not_certified: no certificate after {options.max_rounds} rounds'
     return _result(gram, lay, options, x, cert, state, rounds, engine.n_constraints, timings, method)
@@ -694,14 +700,14 @@ def _passive_ipm(gram, R, lay, options, extra_angles=()):
 
     The LMIs start at :func:`lmi_angles` and ``extra_angles`` (the cut angles of an exchange
     method that handed over; its iterate, the unconstrained fit or close to it, is no better a
-    start than the IPM's own, measured). Should the certificate fail, the dips of lambda_min F below eps on the search
-    grid (:func:`find_dips`) join at eps and the certificate's failing angles at a raised margin,
-    and the problem is solved again (a new round).
+    start than the IPM's own, measured). Should the certificate fail, :func:`_repair_lmis` adds
+    LMIs at the dips and failing angles and the problem is solved again (a new round).
     """
     timings = {'solve': 0.0, 'cuts': 0.0, 'certificate': 0.0}
     t0 = time.perf_counter()
     angles, grids = lmi_angles(lay.m, options)
-    angles = np.concatenate([angles, _new_angles(angles, extra_angles, np.pi / search_intervals(lay.m, options))])
+    extra_angles = np.asarray(extra_angles, float)
+    angles = np.concatenate([angles, extra_angles[_new_angles(angles, extra_angles, np.pi / search_intervals(lay.m, options))]])
     op = Theorem1Map(lay.m, lay.nc, angles, np.full(len(angles), options.eps), grids)
     perm = op.perm                                                   # x_layout[perm] = x_op
     # The cost scaled to unit mean curvature: the IPM's starting point and tolerances are then
@@ -731,40 +737,67 @@ def _passive_ipm(gram, R, lay, options, extra_angles=()):
             break
         x = np.empty(lay.nv)
         x[perm] = res.x
-        Hf, Gf = _finalise(lay, x)
-        t1 = time.perf_counter()
-        cert, failing = certify_detail(Hf, Gf, options.certificate_grid)
-        timings['certificate'] += time.perf_counter() - t1
+        Hf, cert, failing = _certified(lay, x, options, timings)
         if cert.certified:
             state.status = 'certified'
             break
-        pick = state.repair_angles(Hf, cert, failing, options.max_cuts_per_round)
-        if state.stalled:
-            break
-        # Every dip below eps on the search grid joins too (at eps), not only the worst failure.
         t1 = time.perf_counter()
-        dips, _ = find_dips(Hf, options.eps, n_search, tol_f + 1e-12 * _scale_of(Hf), 4 * options.max_cuts_per_round)
+        angles, levels = _repair_lmis(Hf, failing, op.angles, options, n_search, tol_f)
         timings['cuts'] += time.perf_counter() - t1
-        op = op.extended(np.concatenate([pick, dips]),
-                         np.concatenate([np.full(len(pick), state.margin), np.full(len(dips), options.eps)]))
+        if not len(angles):
+            state.status = (f'not_certified: certificate bound {cert.bound:.3g} and no dip or failing '
+                            f'angle left to add')
+            break
+        op = op.extended(angles, levels)
     else:
         state.status = f'not_certified: no certificate after {rounds} interior-point solves'
     n_rows = (op.n_blocks - 1) * lay.nc + int(np.sum(np.isfinite(lay.lb)) + np.sum(np.isfinite(lay.ub)))
     return _result(gram, lay, options, x, cert, state, rounds, n_rows, timings, 'ipm')
 
 
+def _certified(lay, x, options, timings):
+    """H of the projected controller, its certificate and failing angles (timed)."""
+    H, G = _finalise(lay, x)
+    t0 = time.perf_counter()
+    cert, failing = certify_detail(H, G, options.certificate_grid)
+    timings['certificate'] += time.perf_counter() - t0
+    return H, cert, failing
+
+
+def _repair_lmis(H, failing, have, options, n_search, tol_f):
+    """New LMI angles and levels after a failed certificate.
+
+    Every dip of lambda_min F below eps on the search grid (refined) and the certificate's worst
+    failing angles join. A dip of depth d = eps - lambda there shows how far F falls next to the
+    LMIs, so its new LMI asks for eps + _DIP_LIFT d, leaving that room (measured on the bench's
+    synthetic case, eps 1e-4: the dips shrank 7x per round with the lift, 2x without).
+    """
+    cap = options.max_cuts_per_round
+    dips, Fd = find_dips(H, options.eps, n_search, tol_f + 1e-12 * _scale_of(H), 4 * cap)
+    fail = np.asarray(failing, float)
+    Ff = direct_hermitian(H, fail, derivative=False)
+    fail_lam = _lam_min(Ff)
+    fail, fail_lam = fail[np.argsort(fail_lam, kind='stable')[:cap]], np.sort(fail_lam)[:cap]
+    angles = np.concatenate([dips, fail])
+    lam = np.concatenate([_lam_min(Fd), fail_lam]) if len(dips) else fail_lam
+    keep = _new_angles(have, angles, np.pi / n_search)
+    depth = np.maximum(0.0, options.eps - lam[keep])
+    return angles[keep], options.eps + _DIP_LIFT * depth
+
+
 def _new_angles(have, extra, spacing):
-    """The angles of ``extra`` (once each) farther than spacing / 16 from ``have`` and each other:
-    nearly repeated LMIs only make the interior-point method's problem degenerate."""
+    """Indices of the angles of ``extra`` (once each) farther than spacing / 16 from ``have`` and
+    from each other: nearly repeated LMIs only make the interior-point method's problem degenerate."""
     out = []
     taken = np.sort(np.asarray(have, float))
-    for a in np.unique(np.asarray(extra, float)):
+    for idx in np.argsort(np.asarray(extra, float), kind='stable'):
+        a = extra[idx]
         i = np.searchsorted(taken, a)
         near = [taken[j] for j in (i - 1, i) if 0 <= j < len(taken)]
         if all(abs(a - t) > spacing / 16 for t in near):
-            out.append(a)
+            out.append(idx)
             taken = np.insert(taken, i, a)
-    return np.array(out)
+    return np.array(out, int)
 
 
 def _result(gram, lay, options, x, cert, state, rounds, n_constraints, timings, method):
@@ -782,7 +815,7 @@ def _result(gram, lay, options, x, cert, state, rounds, n_constraints, timings, 
     return SynthesisResult(H=H, Gamma=G, certificate=cert,
                            objective=gram.cost(x.reshape(lay.nc, lay.p)), status=status,
                            rounds=rounds, n_constraints=n_constraints, timings=timings,
-                           solver=f'{options.solver}/{method}')
+                           solver='ipm' if method == 'ipm' else f'{options.solver}/{method}')
 
 
 class _LoopState:

@@ -374,16 +374,16 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 0.4087
+  seconds: 0.287
   solver: daqp/dual
   status: certified
   objective: 9.773354456482311
   rounds: 11
   gram_condition: 371010.9406056158
   timings:
-    resample: 0.00392
-    virtual_error: 0.00575
-    gram: 0.12154
-    solve: 0.13643
-    cuts: 0.05997
-    certificate: 0.08106
+    resample: 0.00389
+    virtual_error: 0.00412
+    gram: 0.06189
+    solve: 0.12709
+    cuts: 0.03403
+    certificate: 0.05595

@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0169
+  seconds: 0.0124
   solver: pid_vrft
   objective: 11.575355262282605
   fit_ts: 0.005
   timings:
-    resample: 0.00441
-    virtual_error: 0.00466
-    solve: 0.00782
+    resample: 0.0031
+    virtual_error: 0.0032
+    solve: 0.00605

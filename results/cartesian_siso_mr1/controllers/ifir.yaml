@@ -512,49 +512,49 @@ passivity:
   bound: 0.49583436205825765
   grid: 65536
 training:
-  seconds: 0.2077
+  seconds: 0.1492
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.0583
+    seconds: 0.0409
     solver: daqp/dual
     status: certified
     objective: 8.370606210740917
     rounds: 4
     gram_condition: 2440086.2850384843
     timings:
-      resample: 0.0008
-      virtual_error: 0.00359
-      gram: 0.03713
-      solve: 0.00707
-      cuts: 0.00501
-      certificate: 0.00467
+      resample: 0.0007
+      virtual_error: 0.00217
+      gram: 0.0249
+      solve: 0.00577
+      cuts: 0.00401
+      certificate: 0.00337
   - samples: 9000
-    seconds: 0.0824
+    seconds: 0.061
     solver: daqp/dual
     status: certified
     objective: 0.9279587763431482
     rounds: 8
     gram_condition: 3368892.681939603
     timings:
-      resample: 0.00078
-      virtual_error: 0.00278
-      gram: 0.03628
-      solve: 0.01459
-      cuts: 0.02318
-      certificate: 0.00475
+      resample: 0.00064
+      virtual_error: 0.00225
+      gram: 0.02471
+      solve: 0.01179
+      cuts: 0.01804
+      certificate: 0.00353
   - samples: 9000
-    seconds: 0.067
+    seconds: 0.0473
     solver: daqp/dual
     status: certified
     objective: 2.596840546456228
     rounds: 8
     gram_condition: 3499306.0481464337
     timings:
-      resample: 0.00105
-      virtual_error: 0.00277
-      gram: 0.03762
-      solve: 0.01021
-      cuts: 0.01105
-      certificate: 0.00435
+      resample: 0.00058
+      virtual_error: 0.00228
+      gram: 0.02432
+      solve: 0.00839
+      cuts: 0.00856
+      certificate: 0.00321

@@ -14,34 +14,34 @@ passivity:
   bound: 169.59379343108293
   grid: 0
 training:
-  seconds: 0.0175
+  seconds: 0.0124
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0061
+    seconds: 0.0041
     solver: pid_vrft
     objective: 9.035833973553109
     fit_ts: 0.005
     timings:
-      resample: 0.00087
-      virtual_error: 0.00349
-      solve: 0.00178
+      resample: 0.00078
+      virtual_error: 0.00204
+      solve: 0.00129
   - samples: 11994
-    seconds: 0.0058
+    seconds: 0.0041
     solver: pid_vrft
     objective: 1.5414671191636486
     fit_ts: 0.005
     timings:
-      resample: 0.00096
-      virtual_error: 0.00328
-      solve: 0.00153
+      resample: 0.00084
+      virtual_error: 0.00208
+      solve: 0.00122
   - samples: 11994
-    seconds: 0.0056
+    seconds: 0.0042
     solver: pid_vrft
     objective: 2.894630670498933
     fit_ts: 0.005
     timings:
-      resample: 0.00092
-      virtual_error: 0.00313
-      solve: 0.00153
+      resample: 0.00089
+      virtual_error: 0.00205
+      solve: 0.00125

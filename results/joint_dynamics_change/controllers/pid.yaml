@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0055
+  seconds: 0.0056
   solver: pid_vrft
   objective: 0.04728045066576309
   fit_ts: 0.005
   timings:
-    resample: 0.00206
-    virtual_error: 0.00116
-    solve: 0.00232
+    resample: 0.00193
+    virtual_error: 0.00121
+    solve: 0.00244

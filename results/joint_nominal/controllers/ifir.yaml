@@ -138,16 +138,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.1048
+  seconds: 0.1179
   solver: daqp/dual
   status: certified
   objective: 0.02634408601663591
   rounds: 4
   gram_condition: 4117727.399873192
   timings:
-    resample: 0.002
-    virtual_error: 0.0015
-    gram: 0.02083
-    solve: 0.0435
-    cuts: 0.03323
-    certificate: 0.00373
+    resample: 0.00181
+    virtual_error: 0.00142
+    gram: 0.02075
+    solve: 0.05249
+    cuts: 0.03774
+    certificate: 0.00366

@@ -138,16 +138,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.1852
+  seconds: 0.166
   solver: daqp/dual
   status: certified
   objective: 0.02888761410719573
   rounds: 5
   gram_condition: 3762559.341683765
   timings:
-    resample: 0.00241
-    virtual_error: 0.00185
-    gram: 0.02587
-    solve: 0.10127
-    cuts: 0.04795
-    certificate: 0.0058
+    resample: 0.00224
+    virtual_error: 0.00215
+    gram: 0.0229
+    solve: 0.08997
+    cuts: 0.04378
+    certificate: 0.00496

@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0069
+  seconds: 0.007
   solver: pid_vrft
   objective: 0.03630963940091695
   fit_ts: 0.005
   timings:
-    resample: 0.00244
-    virtual_error: 0.0016
-    solve: 0.00281
+    resample: 0.00261
+    virtual_error: 0.00158
+    solve: 0.00285

@@ -139,16 +139,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.6213
+  seconds: 0.8357
   solver: daqp/dual
   status: certified
   objective: 62.26963558052139
   rounds: 4
   gram_condition: 604435090.3685813
   timings:
-    resample: 0.0021
-    virtual_error: 0.00134
-    gram: 0.019
-    solve: 0.55241
-    cuts: 0.04249
-    certificate: 0.00399
+    resample: 0.00223
+    virtual_error: 0.00218
+    gram: 0.02471
+    solve: 0.74481
+    cuts: 0.05665
+    certificate: 0.00515

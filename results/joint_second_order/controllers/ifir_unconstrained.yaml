@@ -139,15 +139,15 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0302
+  seconds: 0.0412
   solver: cholesky
   status: unconstrained
   objective: 0.012730951308267655
   rounds: 1
   gram_condition: 604435090.3685813
   timings:
-    resample: 0.0021
-    virtual_error: 0.00134
-    gram: 0.019
-    solve: 0.00428
-    certificate: 0.00352
+    resample: 0.00223
+    virtual_error: 0.00218
+    gram: 0.02471
+    solve: 0.00745
+    certificate: 0.00464

@@ -16,11 +16,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0064
+  seconds: 0.0077
   solver: pid_vrft
   objective: 0.08057118481822816
   fit_ts: 0.005
   timings:
-    resample: 0.0022
-    virtual_error: 0.0014
-    solve: 0.00283
+    resample: 0.00257
+    virtual_error: 0.00202
+    solve: 0.00311

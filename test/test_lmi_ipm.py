@@ -14,17 +14,13 @@ def _random_hermitian_pd(rng, nb, nc):
     return T @ np.conj(np.swapaxes(T, 1, 2)) + np.eye(nc)
 
 
-@pytest.fixture
-def small_map():
-    rng = np.random.default_rng(0)
-    angles = np.sort(rng.uniform(0, np.pi, 7))
-    return Theorem1Map(5, 3, angles, np.ones(7)), rng
-
-
-def test_map_applies_theorem1_F_and_gamma(small_map):
+@pytest.mark.parametrize('grids', [(), (8, 5)])
+def test_map_applies_theorem1_F_and_gamma(grids):
     """apply() equals F(theta) by direct sums (passivity.direct_hermitian) and sym(Gamma), in the
-    synthesis layout through ``perm``."""
-    op, rng = small_map
+    synthesis layout through ``perm``, with its sums direct or by FFT on the angles' grids."""
+    rng = np.random.default_rng(0)
+    angles = np.concatenate([np.pi * np.arange(9) / 8, np.pi * np.array([1, 2, 4]) / 5, [0.3, 2.9]])
+    op = Theorem1Map(5, 3, angles, np.ones(len(angles)), grids)
     x = rng.standard_normal(op.nv)
     layout = np.empty(op.nv)
     layout[op.perm] = x

@@ -24,15 +24,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-from threadpoolctl import ThreadpoolController
-
 from .passivity import lam_min_3x3
 
 __all__ = ['IpmResult', 'solve_lmi_qp']
 
 _STEP_FRACTION = 0.99     # of the distance to the cone boundary
-_FACTOR_THREADS = 2       # BLAS threads for K's assembly and Cholesky (nv ~ 1800: 57 -> 39 ms)
-_BLAS = ThreadpoolController()
 _MIN_STEP = 1e-6          # a shorter step means round-off has taken over
 _ACCEPT = 1e2             # the best iterate within this x the tolerances counts as 'optimal_inaccurate'
 _JITTER = 1e-13           # relative diagonal regularisation of K (its trace / nv)
@@ -202,8 +198,7 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
     n = lmi.size
     eye = np.eye(n)
     q_norm = max(1.0, float(np.linalg.norm(q)))
-    with _BLAS.limit(limits=_FACTOR_THREADS, user_api='blas'):
-        x, nu, S, Z, s, z = _initial_point(P, q, E, lmi, lin, eye, mu0, x0)
+    x, nu, S, Z, s, z = _initial_point(P, q, E, lmi, lin, eye, mu0, x0)
     status, it = 'max_iterations', 0
     gap, pres, dres = np.inf, np.inf, np.inf
     best = None                     # (measure, x, Z, gap, pres, dres): returned if the end stalls
@@ -227,8 +222,9 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
             break
         try:
             sc = _Scaling(S, Z)
-            with _BLAS.limit(limits=_FACTOR_THREADS, user_api='blas'):
-                kkt = _Kkt(_normal_matrix(P, lmi.schur(sc.Winv), lin.diag(z / s)), E)
+            # One BLAS thread (the trainer's setting): measured inside this loop, two threads made
+            # the 1809^2 Cholesky slower (50-105 ms against 48 ms): the idle second core wakes late.
+            kkt = _Kkt(_normal_matrix(P, lmi.schur(sc.Winv), lin.diag(z / s)), E)
         except np.linalg.LinAlgError as exc:
             status = f'numerical_error: {exc}'
             break

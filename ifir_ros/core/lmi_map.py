@@ -47,7 +47,6 @@ class Theorem1Map:
         self.levels = np.asarray(levels, float)
         C = np.concatenate([np.zeros((1, nc, nc)), self.levels[:, None, None] * eye])
         self.C = C.astype(complex)
-        self._ph = np.exp(-1j * np.outer(self.angles, np.arange(self.m)))      # (na, m)
         self.grids = tuple(int(L) for L in grids)
         self._d = np.arange(-(self.m - 1), 2 * self.m - 1)                       # lags of the sums
         self._groups, rest = [], np.ones(len(self.angles), bool)
@@ -60,6 +59,7 @@ class Theorem1Map:
                 rest &= ~on
         self._direct = np.flatnonzero(rest)
         self._D = np.exp(-1j * np.outer(self._d, self.angles[self._direct]))   # (3m - 2, n_direct)
+        self._ph = np.exp(-1j * np.outer(self.angles[self._direct], np.arange(self.m)))   # (n_direct, m)
         self._K = None
 
     def extended(self, angles, levels):
@@ -88,10 +88,27 @@ class Theorem1Map:
         h = (i[None, :] * p + np.arange(m)[:, None] * nc + j[None, :]).ravel()
         return np.concatenate([h, i * p + m * nc + j])
 
+    def _transform(self, Hk):
+        """(na, c): sum_k Hk[k] e^{-jk theta_q} for each angle, Hk (m, c): FFTs on the grids."""
+        out = np.empty((len(self.angles), Hk.shape[1]), complex)
+        out[self._direct] = self._ph @ Hk
+        for L, rows, q in self._groups:
+            out[rows] = np.fft.fft(Hk, n=2 * L, axis=0)[q]
+        return out
+
+    def _transform_adjoint(self, X):
+        """(m, c): sum_q e^{-jk theta_q} X_q for k < m, X (na, c) complex."""
+        out = self._ph.T @ X[self._direct]
+        for L, rows, q in self._groups:
+            Y = np.zeros((2 * L, X.shape[1]), complex)
+            Y[q] = X[rows]
+            out += np.fft.fft(Y, axis=0)[:self.m]
+        return out
+
     def apply(self, x):
         """(1 + na, nc, nc) complex: sym(Gamma), then F(theta_q) for each angle."""
         nc = self.nc
-        Hq = (self._ph @ x[:self.nh].reshape(self.m, nc * nc)).reshape(-1, nc, nc)
+        Hq = self._transform(x[:self.nh].reshape(self.m, nc * nc)).reshape(-1, nc, nc)
         G = x[self.nh:].reshape(nc, nc)
         out = np.empty((self.n_blocks, nc, nc), complex)
         out[0] = 0.5 * (G + G.T)
@@ -103,7 +120,7 @@ class Theorem1Map:
         nc = self.nc
         Zt = np.swapaxes(Z[1:], 1, 2).reshape(-1, nc * nc)
         out = np.empty(self.nv)
-        out[:self.nh] = 2.0 * np.real(self._ph.T @ Zt).ravel()
+        out[:self.nh] = 2.0 * np.real(self._transform_adjoint(Zt)).ravel()
         out[self.nh:] = 0.5 * np.real(Z[0] + Z[0].T).ravel()
         return out
 

@@ -14,7 +14,7 @@ def _random_hermitian_pd(rng, nb, nc):
     return T @ np.conj(np.swapaxes(T, 1, 2)) + np.eye(nc)
 
 
-@pytest.mark.parametrize('grids', [(), (8, 5)])
+@pytest.mark.parametrize('grids', [(), (8, 5), (2,)])
 def test_map_applies_theorem1_F_and_gamma(grids):
     """apply() equals F(theta) by direct sums (passivity.direct_hermitian) and sym(Gamma), in the
     synthesis layout through ``perm``, with its sums direct or by FFT on the angles' grids."""
@@ -30,15 +30,16 @@ def test_map_applies_theorem1_F_and_gamma(grids):
     np.testing.assert_allclose(A[0], 0.5 * (G + G.T), atol=1e-15)
 
 
-@pytest.mark.parametrize('grids', [(), (8, 5)])
+@pytest.mark.parametrize('grids', [(), (8, 5), (2,)])
 def test_map_adjoint_and_schur_match_dense_operator(grids):
     """<Z, A(x)> = x' A*(Z), and schur(T) equals the matrix built column by column from
     A*(T A(e_j) T): the Hankel/Toeplitz strided assembly is exact, with the sums over angles
-    direct or (angles on grids pi q / 8 and pi q / 5, plus two others) by FFT."""
+    direct or (angles on grids pi q / 8 and pi q / 5, plus two others) by FFT, also a grid whose
+    DFT length 2L = 4 is shorter than the FIR (m = 5: lags fold)."""
     rng = np.random.default_rng(1)
     angles = np.concatenate([np.pi * np.arange(9) / 8, np.pi * np.array([1, 2, 4]) / 5, [0.3, 2.9]])
     op = Theorem1Map(5, 3, angles, np.ones(len(angles)), grids)
-    assert len(op._direct) == (2 if grids else len(angles))
+    assert len(op._direct) == {(): len(angles), (8, 5): 2, (2,): len(angles) - 3}[grids]
     x = rng.standard_normal(op.nv)
     Z = _random_hermitian_pd(rng, op.n_blocks, op.nc)
     Z[0] = Z[0].real

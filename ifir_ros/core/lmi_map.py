@@ -93,7 +93,7 @@ class Theorem1Map:
         out = np.empty((len(self.angles), Hk.shape[1]), complex)
         out[self._direct] = self._ph @ Hk
         for L, rows, q in self._groups:
-            out[rows] = np.fft.fft(Hk, n=2 * L, axis=0)[q]
+            out[rows] = np.fft.fft(_folded(Hk, 2 * L), axis=0)[q]
         return out
 
     def _transform_adjoint(self, X):
@@ -102,7 +102,7 @@ class Theorem1Map:
         for L, rows, q in self._groups:
             Y = np.zeros((2 * L, X.shape[1]), complex)
             Y[q] = X[rows]
-            out += np.fft.fft(Y, axis=0)[:self.m]
+            out += np.fft.fft(Y, axis=0)[np.arange(self.m) % (2 * L)]
         return out
 
     def apply(self, x):
@@ -151,6 +151,15 @@ class Theorem1Map:
         K[self.nh:, :self.nh] = 0.0
         K[self.nh:, self.nh:] = _gamma_schur(T[0])
         return K
+
+
+def _folded(X, n):
+    """X (m, c) summed over rows congruent mod n: (n, c). e^{-jk pi q / L} has period 2L in k."""
+    m = len(X)
+    if m <= n:
+        return np.concatenate([X, np.zeros((n - m, X.shape[1]), X.dtype)])
+    pad = np.concatenate([X, np.zeros((-m % n, X.shape[1]), X.dtype)])
+    return pad.reshape(-1, n, X.shape[1]).sum(axis=0)
 
 
 def _hankel_view(U, m, n2):

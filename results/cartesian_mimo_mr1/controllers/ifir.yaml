@@ -374,16 +374,16 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 0.287
+  seconds: 0.3154
   solver: daqp/dual
   status: certified
   objective: 9.773354456482311
   rounds: 11
   gram_condition: 371010.9406056158
   timings:
-    resample: 0.00389
-    virtual_error: 0.00412
-    gram: 0.06189
-    solve: 0.12709
-    cuts: 0.03403
-    certificate: 0.05595
+    resample: 0.00315
+    virtual_error: 0.00355
+    gram: 0.06406
+    solve: 0.14239
+    cuts: 0.04188
+    certificate: 0.06038

@@ -512,49 +512,49 @@ passivity:
   bound: 0.49583436205825765
   grid: 65536
 training:
-  seconds: 0.1492
+  seconds: 0.1624
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.0409
+    seconds: 0.0449
     solver: daqp/dual
     status: certified
     objective: 8.370606210740917
     rounds: 4
     gram_condition: 2440086.2850384843
     timings:
-      resample: 0.0007
-      virtual_error: 0.00217
-      gram: 0.0249
-      solve: 0.00577
-      cuts: 0.00401
-      certificate: 0.00337
+      resample: 0.00094
+      virtual_error: 0.00253
+      gram: 0.02652
+      solve: 0.00681
+      cuts: 0.00433
+      certificate: 0.00379
   - samples: 9000
-    seconds: 0.061
+    seconds: 0.0659
     solver: daqp/dual
     status: certified
     objective: 0.9279587763431482
     rounds: 8
     gram_condition: 3368892.681939603
     timings:
-      resample: 0.00064
-      virtual_error: 0.00225
-      gram: 0.02471
-      solve: 0.01179
-      cuts: 0.01804
-      certificate: 0.00353
+      resample: 0.00068
+      virtual_error: 0.00218
+      gram: 0.0269
+      solve: 0.01297
+      cuts: 0.01953
+      certificate: 0.00368
   - samples: 9000
-    seconds: 0.0473
+    seconds: 0.0516
     solver: daqp/dual
     status: certified
     objective: 2.596840546456228
     rounds: 8
     gram_condition: 3499306.0481464337
     timings:
-      resample: 0.00058
-      virtual_error: 0.00228
-      gram: 0.02432
-      solve: 0.00839
-      cuts: 0.00856
-      certificate: 0.00321
+      resample: 0.00063
+      virtual_error: 0.00196
+      gram: 0.02573
+      solve: 0.00928
+      cuts: 0.00923
+      certificate: 0.00474

@@ -14,34 +14,34 @@ passivity:
   bound: 169.59379343108293
   grid: 0
 training:
-  seconds: 0.0124
+  seconds: 0.0139
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0041
+    seconds: 0.0045
     solver: pid_vrft
     objective: 9.035833973553109
     fit_ts: 0.005
     timings:
-      resample: 0.00078
-      virtual_error: 0.00204
-      solve: 0.00129
+      resample: 0.00091
+      virtual_error: 0.00236
+      solve: 0.00125
   - samples: 11994
-    seconds: 0.0041
+    seconds: 0.0045
     solver: pid_vrft
     objective: 1.5414671191636486
     fit_ts: 0.005
     timings:
-      resample: 0.00084
-      virtual_error: 0.00208
-      solve: 0.00122
+      resample: 0.0008
+      virtual_error: 0.0023
+      solve: 0.00141
   - samples: 11994
-    seconds: 0.0042
+    seconds: 0.0049
     solver: pid_vrft
     objective: 2.894630670498933
     fit_ts: 0.005
     timings:
-      resample: 0.00089
-      virtual_error: 0.00205
-      solve: 0.00125
+      resample: 0.00104
+      virtual_error: 0.00239
+      solve: 0.00142

@@ -138,16 +138,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.166
+  seconds: 0.2746
   solver: daqp/dual
   status: certified
   objective: 0.02888761410719573
   rounds: 5
   gram_condition: 3762559.341683765
   timings:
-    resample: 0.00224
-    virtual_error: 0.00215
-    gram: 0.0229
-    solve: 0.08997
-    cuts: 0.04378
-    certificate: 0.00496
+    resample: 0.00291
+    virtual_error: 0.00287
+    gram: 0.03358
+    solve: 0.15251
+    cuts: 0.0732
+    certificate: 0.00957

@@ -139,16 +139,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.8357
+  seconds: 0.6707
   solver: daqp/dual
   status: certified
   objective: 62.26963558052139
   rounds: 4
   gram_condition: 604435090.3685813
   timings:
-    resample: 0.00223
-    virtual_error: 0.00218
-    gram: 0.02471
-    solve: 0.74481
-    cuts: 0.05665
-    certificate: 0.00515
+    resample: 0.00246
+    virtual_error: 0.00204
+    gram: 0.02541
+    solve: 0.5771
+    cuts: 0.0593
+    certificate: 0.00443

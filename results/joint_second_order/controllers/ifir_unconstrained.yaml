@@ -139,15 +139,15 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0412
+  seconds: 0.0409
   solver: cholesky
   status: unconstrained
   objective: 0.012730951308267655
   rounds: 1
   gram_condition: 604435090.3685813
   timings:
-    resample: 0.00223
-    virtual_error: 0.00218
-    gram: 0.02471
-    solve: 0.00745
-    certificate: 0.00464
+    resample: 0.00246
+    virtual_error: 0.00204
+    gram: 0.02541
+    solve: 0.00701
+    certificate: 0.00402

@@ -332,3 +332,25 @@ def test_interior_point_rounds_repair_dips_between_its_lmis():
     assert res.status == 'certified' and res.rounds > 1 and res.solver == 'ipm'
     assert min_eig_grid(res.H, 2 ** 20)[1].min() >= 0.0
     assert res.certificate.bound <= min_eig_grid(res.H, 2 ** 20)[1].min()
+
+
+def test_auto_goes_on_with_the_exchange_method_when_the_interior_point_method_fails(monkeypatch):
+    """The hand-over never leaves 'auto' worse off than the exchange method alone: an IPM that
+    does not certify (here: forced to fail) hands back, and the exchange method certifies."""
+    import ifir_ros.core.synthesis as synthesis
+    from ifir_ros.core.lmi_ipm import IpmResult
+    monkeypatch.setattr(synthesis, '_SWITCH_ROWS', 20)
+    calls = []
+
+    def failing_ipm(P, q, E, lmi, lb, ub, **kw):
+        calls.append(1)
+        return IpmResult(x=np.zeros(len(q)), status='numerical_error: forced', iterations=1,
+                         gap=np.inf, primal_residual=np.inf, dual_residual=np.inf, Z=None)
+    monkeypatch.setattr(synthesis, 'solve_lmi_qp', failing_ipm)
+    g = mimo_gram(nc=3, m=40, n=4000, seed=4)
+    opts = dict(eps=1e-3, rho0=2.0, rho=0.95, max_rounds=80)
+    auto = synthesize_ifir(g, SynthesisOptions(**opts))
+    alone = synthesize_ifir(g, SynthesisOptions(method='dual', **opts))
+    assert calls == [1]
+    assert auto.status == 'certified' and auto.solver == 'daqp/dual'
+    assert auto.objective == pytest.approx(alone.objective, rel=1e-9)

@@ -81,7 +81,8 @@ class SynthesisOptions:
         dual (P factored once); 'primal': one full QP per round on the backend; 'ipm': Theorem 1's
         sampled LMIs as exact Hermitian cones in a structured interior-point method
         (:mod:`.lmi_ipm`). 'auto': 'dual', and for MIMO a hand-over to 'ipm' once the exchange
-        method's working set grows large (many binding directions make its rounds slow).
+        method's working set grows large (many binding directions make its rounds slow); should
+        the IPM not certify, the exchange method goes on where it was.
     max_rounds : int >= 1. Exchange rounds before giving up.
     certificate_grid : int >= 1024. Dense grid (intervals on [0, pi]) of the certificate.
     tol : float > 0. QP tolerance.
@@ -668,9 +669,13 @@ def _passive(gram, R, options):
         engine.add(C, d)
         timings['cuts'] += time.perf_counter() - t1
         if engine.n_rows > switch_at:
+            switch_at = np.inf                      # once: if the IPM fails, the exchange goes on
             res = _passive_ipm(gram, R, lay, options, extra_angles=cuts.f_angles)
-            merged = {k: timings[k] + res.timings[k] for k in timings}
-            return replace(res, rounds=rounds + res.rounds, timings=merged, solver=f'auto: {options.solver}/dual, then ipm')
+            for k in timings:
+                timings[k] += res.timings[k]
+            if res.status == 'certified':
+                return replace(res, rounds=rounds + res.rounds, timings=timings,
+                               solver=f'auto: {options.solver}/dual, then ipm')
     else:
         state.status = f'not_certified: no certificate after {options.max_rounds} rounds'
     return _result(gram, lay, options, x, cert, state, rounds, engine.n_constraints, timings, method)

@@ -5,14 +5,16 @@ theta_i = [H_0[i, :], ..., H_{m-1}[i, :], Gamma[i, :]] (DESIGN.md), the operator
 
     x -> ( sym(Gamma) ;  F(theta_q) = sum_k H_k e^{-jk theta_q} + H_k' e^{jk theta_q} ,  q = 0..na-1 )
 
-into 1 + na Hermitian nc x nc blocks (Gamma first, so that angles added later append blocks). The interior-point method (:mod:`.lmi_ipm`) needs the
-matrix of x -> A*(T A(x) T) every iteration. Entry ((k, i, j), (l, a, b)) of its F part is
+into 1 + na Hermitian nc x nc blocks (Gamma first, so that angles added later append blocks).
+The interior-point method (:mod:`.lmi_ipm`) needs the matrix of x -> A*(T A(x) T) every
+iteration. Entry ((k, i, j), (l, a, b)) of its F part is
 
     2 Re sum_q [ e^{-j(k+l) theta_q} T_bi T_ja  +  e^{-j(k-l) theta_q} T_ai T_jb ]   (T = T_q),
 
 a Hankel plus a Toeplitz matrix in (k, l). The sums over q are FFTs for the angles on a uniform
-grid pi q / L (``grids``) and direct sums for the others, and K is written in one pass over strided
-views: O(nc^4 (L log L + m^2)) instead of na rank-nc^2 updates of an (m nc^2)-square matrix.
+grid pi q / L (``grids``) and direct sums for the others, and K's lower triangle is written from
+strided views of the two lag tables: O(nc^4 (L log L + m^2)) instead of na rank-nc^2 updates of an
+(m nc^2)-square matrix. F(theta_q) and the adjoint are FFTs on the grids in the same way.
 """
 import numpy as np
 
@@ -23,9 +25,8 @@ class Theorem1Map:
     """The operator of the module docstring (protocol of :func:`.lmi_ipm.solve_lmi_qp`).
 
     It works in its own variable order, x_op = [vec H_0, ..., vec H_{m-1}, vec Gamma] (each
-    nc x nc block row-major), where the Hankel and Toeplitz parts are strided views of two small
-    tables and K is written in one pass; ``perm`` maps it to the synthesis layout
-    (x_layout[perm] = x_op).
+    nc x nc block row-major), in which the Hankel and Toeplitz parts are strided views of two
+    small tables; ``perm`` maps it to the synthesis layout (x_layout[perm] = x_op).
 
     Parameters
     ----------
@@ -33,7 +34,7 @@ class Theorem1Map:
     angles : (na,) array_like [rad]. Where F(theta) >= level is imposed.
     levels : (na,) array_like. Right-hand side levels (F(theta_q) >= levels[q] I).
     grids : tuple of int, optional. L of uniform grids pi q / L (q = 0..L) that angles lie on;
-        their sums in :meth:`schur` are FFTs (the others are direct).
+        the sums over those angles are FFTs (the others are direct).
     """
 
     def __init__(self, m, nc, angles, levels, grids=()):

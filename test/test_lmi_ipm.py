@@ -106,3 +106,16 @@ def test_ipm_reaches_clarabel_optimum_on_small_mimo_problem():
     np.testing.assert_allclose(res.x, xc, atol=1e-4 * np.abs(xc).max())
     lam = np.linalg.eigvalsh(op.apply(res.x)[1:])[:, 0]
     assert lam.min() >= 0.5 - 1e-7 and np.isclose(lam.min(), 0.5, atol=1e-6)   # the LMIs bind
+
+
+def test_normal_equations_retry_on_a_rebuilt_matrix():
+    """A failed Cholesky overwrites part of K; the jittered retry must factor the original K.
+    K = [[4, 2], [2, 1 - 1e-9]] has a pivot below 0 after the first jitter: the solve returned
+    must be that of K + jitter I, with the original entries."""
+    from ifir_ros.core.lmi_ipm import _Kkt
+    K0 = np.array([[4.0, 2.0], [2.0, 1.0 - 1e-9]])
+    kkt = _Kkt(K0.copy, np.zeros((0, 2)))
+    assert kkt.jitter > 1e-13 * np.trace(K0) / 2           # the first attempt did fail
+    r = np.array([1.0, -1.0])
+    x, _ = kkt.solve(r, np.zeros(0))
+    np.testing.assert_allclose((K0 + kkt.jitter * np.eye(2)) @ x, r, rtol=1e-6)

@@ -139,14 +139,20 @@ def _normal_matrix(P, schur, diag):
 
 
 class _Kkt:
-    """Factored [K E'; E 0] for one iteration (K is overwritten)."""
+    """Factored [K E'; E 0] for one iteration.
 
-    def __init__(self, K, E):
-        d = np.diag_indices_from(K)
-        diag = K[d].copy()
-        jitter = _JITTER * max(float(np.sum(diag)) / len(K), 1e-300)
+    ``build()`` returns K (its lower triangle counts), which the factorisation overwrites: a failed
+    attempt has destroyed part of it, so each retry with a larger diagonal jitter builds it anew.
+    """
+
+    def __init__(self, build, E):
+        jitter = None
         for _ in range(6):
-            K[d] = diag + jitter
+            K = build()
+            d = np.diag_indices_from(K)
+            if jitter is None:
+                jitter = _JITTER * max(float(np.sum(K[d])) / len(K), 1e-300)
+            K[d] += jitter
             try:
                 # K.T is the Fortran-ordered matrix LAPACK wants (no copy); its upper triangle is
                 # K's lower one, the only part the caller must have written.
@@ -156,6 +162,7 @@ class _Kkt:
                 jitter *= 100.0
         else:
             raise np.linalg.LinAlgError('normal equations are not positive definite')
+        self.jitter = jitter
         self.E = E
         if len(E):
             self.KiEt = sla.cho_solve(self.c, E.T, check_finite=False)
@@ -224,7 +231,7 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
             sc = _Scaling(S, Z)
             # One BLAS thread (the trainer's setting): measured inside this loop, two threads made
             # the 1809^2 Cholesky slower (50-105 ms against 48 ms): the idle second core wakes late.
-            kkt = _Kkt(_normal_matrix(P, lmi.schur(sc.Winv), lin.diag(z / s)), E)
+            kkt = _Kkt(lambda: _normal_matrix(P, lmi.schur(sc.Winv), lin.diag(z / s)), E)
         except np.linalg.LinAlgError as exc:
             status = f'numerical_error: {exc}'
             break
@@ -302,7 +309,7 @@ def _initial_point(P, q, E, lmi, lin, eye, mu0, x0):
     """Centred start: x = x0 or the cost's minimiser on E x = 0; S = A(x) - C and s alike, shifted
     into their cones by 1 + their depth outside (the infeasible method removes the shift); Z = mu0 S^-1."""
     if x0 is None:
-        x, nu = _Kkt(P.copy(), E).solve(-q, np.zeros(len(E)))
+        x, nu = _Kkt(P.copy, E).solve(-q, np.zeros(len(E)))
     else:
         x, nu = np.array(x0, float), np.zeros(len(E))
     S = _herm(lmi.apply(x) - lmi.C)

@@ -32,8 +32,8 @@ cuts for 1809 variables) each DAQP round costs ~1.5 s and 40 rounds 46 s. The th
 ``ipm``, imposes the sampled LMIs exactly as Hermitian 3x3 cones (no eigenvector linearisation,
 so no zig-zag) in a primal-dual interior-point method whose normal matrix Theorem 1's structure
 assembles in O(m^2 nc^4) (:mod:`.lmi_map`): 15-30 iterations of one dense Cholesky each, 1.5-1.9 s
-on that case against 46-62 s for the exchange method. ``auto`` starts with ``dual`` and hands MIMO problems over once the working set outgrows
-max(nv/8, 300) rows.
+on that case against 46-62 s for the exchange method. ``auto`` starts with ``dual`` and hands MIMO
+problems over once the working set outgrows max(nv/8, 300) rows.
 """
 import time
 from dataclasses import dataclass, field, replace
@@ -710,9 +710,11 @@ def _passive_ipm(gram, R, lay, options, extra_angles=()):
     """
     timings = {'solve': 0.0, 'cuts': 0.0, 'certificate': 0.0}
     t0 = time.perf_counter()
+    n_search = search_intervals(lay.m, options)
+    tol_f = options.eps * _VIOLATION_FRACTION
     angles, grids = lmi_angles(lay.m, options)
     extra_angles = np.asarray(extra_angles, float)
-    angles = np.concatenate([angles, extra_angles[_new_angles(angles, extra_angles, np.pi / search_intervals(lay.m, options))]])
+    angles = np.concatenate([angles, extra_angles[_new_angles(angles, extra_angles, np.pi / n_search)]])
     op = Theorem1Map(lay.m, lay.nc, angles, np.full(len(angles), options.eps), grids)
     perm = op.perm                                                   # x_layout[perm] = x_op
     # The cost scaled to unit mean curvature: the IPM's starting point and tolerances are then
@@ -725,9 +727,6 @@ def _passive_ipm(gram, R, lay, options, extra_angles=()):
     E, lb, ub = lay.E[:, perm], lay.lb[perm], lay.ub[perm]
     L = _cholesky(R)                        # the unconstrained fit, block by block: the IPM's start
     x_free = sla.cho_solve((L, True), gram.b.T, check_finite=False).T.ravel()[perm]
-    n_search = search_intervals(lay.m, options)
-    tol_f = options.eps * _VIOLATION_FRACTION
-
     timings['solve'] += time.perf_counter() - t0
     state = _LoopState(options.eps)
     x, cert, rounds = None, None, 0
@@ -834,26 +833,18 @@ class _LoopState:
 
     def after_failed_certificate(self, cuts, H, cert, failing, max_cuts):
         """Cuts F >= margin where the certificate failed, with the margin raised each time."""
-        pick = self.repair_angles(H, cert, failing, max_cuts)
-        if self.stalled:
-            return np.zeros((0, 0)), np.zeros(0)
-        return cuts.at_angles(H, pick, self.margin)
-
-    def repair_angles(self, H, cert, failing, max_cuts):
-        """The worst failing angles, to hold F >= self.margin (raised each time) from now on."""
         if cert.gamma_min_eig < 0 or not cert.gamma_symmetric:
-            self._stall('Gamma is not symmetric PSD after projection')
-            return np.zeros(0)
+            return self._stall('Gamma is not symmetric PSD after projection')
         if not len(failing):
-            self._stall(f'certificate bound {cert.bound:.3g} without failing intervals')
-            return np.zeros(0)
+            return self._stall(f'certificate bound {cert.bound:.3g} without failing intervals')
         scale = _scale_of(H)
         self.margin = max(_MARGIN_GROWTH * self.margin, self.eps + 2.0 * abs(cert.bound), 1e-9 * scale)
         if self.margin > 1e-2 * scale:
-            self._stall(f'certificate bound {cert.bound:.3g}; margin {self.margin:.3g} needed is too large')
-            return np.zeros(0)
+            return self._stall(f'certificate bound {cert.bound:.3g}; margin {self.margin:.3g} needed '
+                               f'is too large')
         lam = _lam_min(direct_hermitian(H, failing, derivative=False))
-        return failing[np.argsort(lam, kind='stable')[:max_cuts]]
+        pick = failing[np.argsort(lam, kind='stable')[:max_cuts]]
+        return cuts.at_angles(H, pick, self.margin)
 
     def _stall(self, reason):
         self.stalled = True

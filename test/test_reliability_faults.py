@@ -177,11 +177,21 @@ def _joint_ref_pub(graph):
     return lambda v: pub.publish(JointState(name=['fr3_joint7'], velocity=[v]))
 
 
-def _spin_publishing(graph, send, v, seconds):
+def _spin_publishing(graph, send, v, seconds, until=None):
+    """Publish the joint-7 reference v at 20 Hz for ``seconds`` (or until ``until()`` holds);
+    returns whether ``until`` held (True when there is none)."""
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         send(v)
         graph.spin_for(0.05)
+        if until is not None and until():
+            return True
+    return until is None
+
+
+def _tracking(rec, v, tol=0.1):
+    """The last joint-7 velocity the test saw is within tol of v."""
+    return lambda: bool(rec.states) and abs(rec.states[rec.last_tick()][1][6] - v) < tol
 
 
 def test_bridge_paused_then_controller_killed_and_restarted(tmp_path):
@@ -190,12 +200,14 @@ def test_bridge_paused_then_controller_killed_and_restarted(tmp_path):
     from std_srvs.srv import Trigger
     from ifir_ros.nodes.common import DIAGNOSTICS_QOS, LATCHED_QOS
     save_controller(tmp_path / 'pi.yaml', _ifir(0.5, 5.0))
-    # command_timeout 0.3 s (not libfranka's 20 ms): what is tested is the pause and the kill, and
-    # on a loaded 2-core machine a controller process can be descheduled for more than 20 ms after
-    # the bridge resumes. The 20-tick abort itself is tested in-process, deterministically.
+    # command_timeout 1 s (not libfranka's 20 ms): what is tested is the pause and the kill. On a
+    # loaded 2-core machine a controller process can be descheduled for more than 20 ms after the
+    # bridge resumes, and a fresh-clone CI run once saw the bridge, resumed after its 0.4 s pause,
+    # go 0.3 s without taking a command (DDS catching up). The 20-tick abort itself is tested
+    # in-process, deterministically; the kill below still ends in the abort (within 5 s).
     params = ros.write_params(tmp_path / 'p.yaml', {
         'bridge': {'time_mode': 'realtime', 'pose': 'joint_space', 'payload': 'none',
-                   'command_timeout': 0.3},
+                   'command_timeout': 1.0},
         'controller': {'controller_file': str(tmp_path / 'pi.yaml'), 'diagnostics_period': 0.1}})
     graph = ros.Graph(tmp_path, params)
     diags, errors = [], []
@@ -228,10 +240,10 @@ def test_bridge_paused_then_controller_killed_and_restarted(tmp_path):
         assert any(s.level == DiagnosticStatus.ERROR for s in diags)
         bridge.send_signal(signal.SIGCONT)
         n_diag = len(diags)
-        _spin_publishing(graph, send, 0.4, 1.5)
-        assert diags[-1].level == DiagnosticStatus.OK and len(diags) > n_diag
+        # Tracking again, however long a loaded machine takes to simulate the PI's ~1.3 s settling.
+        assert _spin_publishing(graph, send, 0.4, 8.0, until=_tracking(rec, 0.4))
+        assert graph.spin_until(lambda: len(diags) > n_diag and diags[-1].level == DiagnosticStatus.OK, 5)
         assert errors[-1] == ''  # resumed cleanly: no abort
-        assert abs(rec.states[rec.last_tick()][1][6] - 0.4) < 0.1
         # 2. controller killed: the bridge holds, then aborts with communication loss and brakes.
         graph.procs['controller'][0].send_signal(signal.SIGKILL)
         graph.procs['controller'][0].wait()
@@ -247,9 +259,8 @@ def test_bridge_paused_then_controller_killed_and_restarted(tmp_path):
         assert client.wait_for_service(timeout_sec=5)
         future = client.call_async(Trigger.Request())
         assert graph.spin_until(future.done, 5) and future.result().success
-        _spin_publishing(graph, send, 0.4, 2.0)
+        assert _spin_publishing(graph, send, 0.4, 8.0, until=_tracking(rec, 0.4))
         assert errors[-1] == ''
-        assert abs(rec.states[rec.last_tick()][1][6] - 0.4) < 0.1
     finally:
         graph.close()
 

@@ -235,7 +235,7 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
         except np.linalg.LinAlgError as exc:
             status = f'numerical_error: {exc}'
             break
-        step = _Step(P, E, lmi, lin, sc, kkt, rd, re, rpM, rpl, S, Z, s, z)
+        step = _Step(lmi, lin, sc, kkt, rd, re, rpM, rpl, S, Z, s, z)
         d, a = step.mehrotra(gap / degree, degree, eye)
         if a < _MIN_STEP:
             status = f'numerical_error: step {a:.2g}'
@@ -254,8 +254,8 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
 class _Step:
     """Newton directions of one iteration (one factorisation, two right-hand sides)."""
 
-    def __init__(self, P, E, lmi, lin, sc, kkt, rd, re, rpM, rpl, S, Z, s, z):
-        self.P, self.E, self.lmi, self.lin, self.sc, self.kkt = P, E, lmi, lin, sc, kkt
+    def __init__(self, lmi, lin, sc, kkt, rd, re, rpM, rpl, S, Z, s, z):
+        self.lmi, self.lin, self.sc, self.kkt = lmi, lin, sc, kkt
         self.rd, self.re, self.rpM, self.rpl = rd, re, rpM, rpl
         self.S, self.Z, self.s, self.z = S, Z, s, z
 

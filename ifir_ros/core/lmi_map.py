@@ -60,7 +60,6 @@ class Theorem1Map:
                 rest &= ~on
         self._direct = np.flatnonzero(rest)
         self._D = np.exp(-1j * np.outer(self._d, self.angles[self._direct]))   # (3m - 2, n_direct)
-        self._ph = np.exp(-1j * np.outer(self.angles[self._direct], np.arange(self.m)))   # (n_direct, m)
         self._K = None
 
     def extended(self, angles, levels):
@@ -92,19 +91,14 @@ class Theorem1Map:
     def _transform(self, Hk):
         """(na, c): sum_k Hk[k] e^{-jk theta_q} for each angle, Hk (m, c): FFTs on the grids."""
         out = np.empty((len(self.angles), Hk.shape[1]), complex)
-        out[self._direct] = self._ph @ Hk
+        out[self._direct] = self._D[self.m - 1:2 * self.m - 1].T @ Hk        # lags d = k = 0..m-1
         for L, rows, q in self._groups:
             out[rows] = np.fft.fft(_folded(Hk, 2 * L), axis=0)[q]
         return out
 
     def _transform_adjoint(self, X):
-        """(m, c): sum_q e^{-jk theta_q} X_q for k < m, X (na, c) complex."""
-        out = self._ph.T @ X[self._direct]
-        for L, rows, q in self._groups:
-            Y = np.zeros((2 * L, X.shape[1]), complex)
-            Y[q] = X[rows]
-            out += np.fft.fft(Y, axis=0)[np.arange(self.m) % (2 * L)]
-        return out
+        """(m, c): sum_q e^{-jk theta_q} X_q for k < m, X (na, c) complex: the phase sums' lags 0..m-1."""
+        return self._phase_sums(X)[self.m - 1:2 * self.m - 1]
 
     def apply(self, x):
         """(1 + na, nc, nc) complex: sym(Gamma), then F(theta_q) for each angle."""

@@ -402,7 +402,11 @@ class _Cuts:
 
 def search_intervals(m, options):
     """Intervals of the search grid between Theorem 1's samples: the power of two >= search_factor * m."""
-    return max(int(2 ** np.ceil(np.log2(options.search_factor * m))), 2 * options.grid_M)
+    return max(_power_of_two_at_least(options.search_factor * m), 2 * options.grid_M)
+
+
+def _power_of_two_at_least(n):
+    return int(2 ** np.ceil(np.log2(n)))
 
 
 def find_dips(H, eps, n_search, tol, cap):
@@ -694,7 +698,7 @@ def lmi_angles(m, options):
     grid = np.linspace(0.0, np.pi, options.grid_M + 1)
     if not options.ipm_grid_factor:
         return grid, (options.grid_M,)
-    n = int(2 ** np.ceil(np.log2(options.ipm_grid_factor * m)))
+    n = _power_of_two_at_least(options.ipm_grid_factor * m)
     extra = np.linspace(0.0, np.pi, n + 1)
     far = np.min(np.abs(extra[:, None] - grid[None, :]), axis=1) > 1e-9 * np.pi / n
     return np.concatenate([grid, extra[far]]), (options.grid_M, n)

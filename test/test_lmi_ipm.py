@@ -48,8 +48,10 @@ def test_map_adjoint_and_schur_match_dense_operator(grids):
     T = _random_hermitian_pd(rng, op.n_blocks, op.nc)
     T[0] = T[0].real
     dense = np.array([op.adjoint(T @ op.apply(e) @ T) for e in np.eye(op.nv)]).T
-    K = op.schur(T)
+    K = op.schur(T).copy()
     np.testing.assert_allclose(np.tril(K), np.tril(dense), atol=1e-11 * np.abs(dense).max())
+    base = rng.standard_normal((op.nv, op.nv))
+    np.testing.assert_allclose(np.tril(op.schur(T, base=base)), np.tril(K + base), atol=1e-11 * np.abs(dense).max())
     np.testing.assert_allclose(dense, dense.T, atol=1e-11 * np.abs(dense).max())   # symmetric
 
 

@@ -328,10 +328,63 @@ def test_interior_point_rounds_repair_dips_between_its_lmis():
     h[0] = 0.2
     u = np.convolve(e, h)[:n] + 0.01 * rng.standard_normal(n)
     g = dense_gram(e, u, m, TS)
-    res = synthesize_ifir(g, SynthesisOptions(eps=1e-3, grid_M=8, method='ipm', ipm_grid_factor=0))
+    res = synthesize_ifir(g, SynthesisOptions(eps=1e-3, grid_M=8, method='ipm', ipm_grid_factor=0, lift_gap=0.0))
     assert res.status == 'certified' and res.rounds > 1 and res.solver == 'ipm'
     assert min_eig_grid(res.H, 2 ** 20)[1].min() >= 0.0
     assert res.certificate.bound <= min_eig_grid(res.H, 2 ** 20)[1].min()
+
+
+def _dipping_siso_gram():
+    rng = np.random.default_rng(11)
+    n, m = 4000, 60
+    e = rng.standard_normal(n)
+    k = np.arange(m)
+    h = 0.9 ** k * np.cos(1.3 * k) * 2.0
+    h[0] = 0.2
+    return dense_gram(e, np.convolve(e, h)[:n] + 0.01 * rng.standard_normal(n), m, TS)
+
+
+def test_interior_point_lifts_its_dips_instead_of_solving_again():
+    """With Theorem 1's 65 samples alone the first interior-point optimum dips below eps between
+    them. Lifted by nonnegative Fejer bumps (one small QP) it is certified after that one solve;
+    without the lift (lift_gap = 0) repair LMIs take further solves. The first solve relaxes
+    F >= eps I on [0, pi], so its lower bound is below both results (each is feasible for it);
+    the lifted cost is within lift_gap of it, F >= eps holds at the samples and F >= 0 on 2^20
+    angles."""
+    g = _dipping_siso_gram()
+    opts = dict(eps=1e-3, grid_M=64, method='ipm', ipm_grid_factor=0)
+    lifted = synthesize_ifir(g, SynthesisOptions(**opts))
+    repaired = synthesize_ifir(g, SynthesisOptions(lift_gap=0.0, **opts))
+    assert lifted.status == repaired.status == 'certified'
+    assert lifted.solver == 'ipm + lift' and lifted.rounds == 1
+    assert repaired.solver == 'ipm' and repaired.rounds > 1
+    assert lifted.lower_bound == pytest.approx(repaired.lower_bound, rel=1e-12)
+    assert lifted.lower_bound <= min(lifted.objective, repaired.objective)
+    assert lifted.objective <= (1 + SynthesisOptions().lift_gap) * lifted.lower_bound
+    assert certify(lifted.H, lifted.Gamma).certified
+    assert min_eig_grid(lifted.H, 2 ** 20)[1].min() >= 0.0
+    th = np.linspace(0, np.pi, 65)
+    F = 2.0 * np.cos(np.outer(th, np.arange(g.m))) @ lifted.H.reshape(g.m)
+    assert F.min() >= 1e-3 * (1 - 1e-6)
+
+
+def test_interior_point_keeps_theorem1_samples_off_its_own_grid():
+    """M = 200 samples are not on the IPM's uniform grid of 512 intervals (which replaces them):
+    the result still meets F(q pi / M) >= eps I (LAPACK eigenvalues), the box and Gamma's
+    constraints, and costs what the repair path (samples added as LMIs) costs, to 1e-5."""
+    g = mimo_gram(nc=3, m=40, n=4000, seed=4)
+    opts = dict(eps=1e-3, rho0=2.0, rho=0.95, grid_M=200, method='ipm')
+    res = synthesize_ifir(g, SynthesisOptions(**opts))
+    repaired = synthesize_ifir(g, SynthesisOptions(lift_gap=0.0, **opts))
+    assert res.status == repaired.status == 'certified'
+    assert res.objective == pytest.approx(repaired.objective, rel=1e-5)
+    th = np.linspace(0, np.pi, 201)
+    G = np.einsum('rk,kij->rij', np.exp(-1j * np.outer(th, np.arange(g.m))), res.H)
+    assert np.linalg.eigvalsh(G + np.conj(np.swapaxes(G, 1, 2)))[:, 0].min() >= 1e-3 * (1 - 1e-6)
+    bound = 2.0 * 0.95 ** np.arange(g.m) / 3
+    assert np.all(np.abs(res.H) <= bound[:, None, None] * (1 + 1e-12))
+    np.testing.assert_array_equal(res.Gamma, res.Gamma.T)
+    assert np.linalg.eigvalsh(res.Gamma)[0] >= 0.0 and certify(res.H, res.Gamma).certified
 
 
 def test_auto_goes_on_with_the_exchange_method_when_the_interior_point_method_fails(monkeypatch):

@@ -17,13 +17,17 @@ K from FFT-like sums instead of n_blocks dense rank updates.
 
 Operator protocol (``lmi``): ``n_blocks``, ``size``; ``apply(x) -> (nb, n, n)`` complex Hermitian;
 ``adjoint(Z) -> (nv,)`` with ``<Z, A(x)> = x' adjoint(Z)`` (``<X, Y> = Re tr(XY)``);
-``schur(T) -> (nv, nv)`` the matrix of ``x -> adjoint(T A(x) T)`` for Hermitian PD blocks T (only
-its lower triangle is read; the solver overwrites it).
+``schur(T, base) -> (nv, nv)`` the matrix of ``x -> adjoint(T A(x) T)`` for Hermitian PD blocks T,
+plus ``base`` (only its lower triangle is read; the solver overwrites it).
 """
+from contextlib import nullcontext
 from dataclasses import dataclass
+import os
 
 import numpy as np
 import scipy.linalg as sla
+from threadpoolctl import ThreadpoolController
+
 from .passivity import lam_min_3x3
 
 __all__ = ['IpmResult', 'solve_lmi_qp']
@@ -32,6 +36,7 @@ _STEP_FRACTION = 0.99     # of the distance to the cone boundary
 _MIN_STEP = 1e-6          # a shorter step means round-off has taken over
 _ACCEPT = 1e2             # the best iterate within this x the tolerances counts as 'optimal_inaccurate'
 _JITTER = 1e-13           # relative diagonal regularisation of K (its trace / nv)
+_THREADED_FACTOR = 1024   # K of at least this order is factored on two BLAS threads (see _Kkt)
 
 
 @dataclass(frozen=True)
@@ -99,11 +104,17 @@ class _Scaling:
     """Nesterov-Todd scaling of each LMI block: W = r r^H with r^H Z r = r^-1 S r^-H = diag(lam)."""
 
     def __init__(self, S, Z):
-        Ls, Lz = np.linalg.cholesky(S), np.linalg.cholesky(Z)
-        U, lam, Vh = np.linalg.svd(_ct(Lz) @ Ls)
-        isq = 1.0 / np.sqrt(lam)
-        self.r = (Ls @ _ct(Vh)) * isq[:, None, :]
-        self.rti = (Lz @ U) * isq[:, None, :]            # r^-H
+        # With S = Ls Ls^H and Ls^H Z Ls = V diag(lam^2) V^H: r = Ls V diag(lam^-1/2) and, from
+        # r^H Z r = diag(lam), r^-H = Z r diag(lam^-1). (An SVD of Lz^H Ls gives the same r at
+        # twice the cost; the eigenvalues' squared condition is harmless here: along the central
+        # path Ls^H Z Ls is similar to S Z ~ mu I.)
+        Ls = np.linalg.cholesky(S)
+        lam2, V = np.linalg.eigh(_herm(_ct(Ls) @ Z @ Ls))
+        if lam2.min() <= 0:
+            raise np.linalg.LinAlgError('Z is not positive definite')
+        lam = np.sqrt(lam2)
+        self.r = (Ls @ V) / np.sqrt(lam)[:, None, :]
+        self.rti = (Z @ self.r) / lam[:, None, :]              # r^-H
         self.lam = lam
         self.Winv = self.rti @ _ct(self.rti)
 
@@ -131,21 +142,24 @@ def _lin_step(s, ds):
     return float(np.min(-s[neg] / ds[neg], initial=np.inf))
 
 
-def _normal_matrix(P, schur, diag):
-    """K = P + schur + diag(diag) in ``schur``'s storage (the lower triangle is what counts)."""
-    schur += P
-    schur[np.diag_indices_from(schur)] += diag
-    return schur
+def _normal_matrix(P, lmi, Winv, diag):
+    """K = P + A*(W^-1 A W^-1) + diag(diag), in the operator's storage (the lower triangle counts)."""
+    K = lmi.schur(Winv, base=P)
+    K[np.diag_indices_from(K)] += diag
+    return K
 
 
 class _Kkt:
-    """Factored [K E'; E 0] for one iteration.
+    """Factored [K E'; E 0] for one iteration: K = U'U (Cholesky), E by a Schur complement.
 
     ``build()`` returns K (its lower triangle counts), which the factorisation overwrites: a failed
     attempt has destroyed part of it, so each retry with a larger diagonal jitter builds it anew.
+    With Y = U^-T E' the Schur complement E K^-1 E' is Y'Y; Y is zero above the first variable
+    E touches (Gamma's, last in Theorem 1's order), so it costs a small triangular solve, and each
+    solve stays one forward and one backward substitution.
     """
 
-    def __init__(self, build, E):
+    def __init__(self, build, E, threads=nullcontext):
         jitter = None
         for _ in range(6):
             K = build()
@@ -156,7 +170,8 @@ class _Kkt:
             try:
                 # K.T is the Fortran-ordered matrix LAPACK wants (no copy); its upper triangle is
                 # K's lower one, the only part the caller must have written.
-                self.c = sla.cho_factor(K.T, lower=False, overwrite_a=True, check_finite=False)
+                with threads():
+                    self.U, _ = sla.cho_factor(K.T, lower=False, overwrite_a=True, check_finite=False)
                 break
             except np.linalg.LinAlgError:
                 jitter *= 100.0
@@ -165,16 +180,20 @@ class _Kkt:
         self.jitter = jitter
         self.E = E
         if len(E):
-            self.KiEt = sla.cho_solve(self.c, E.T, check_finite=False)
-            self.schur = sla.cho_factor(E @ self.KiEt, lower=True, check_finite=False)
+            self.j0 = int(np.flatnonzero(np.any(E != 0, axis=0)).min())
+            U2 = self.U[self.j0:, self.j0:]
+            self.Y = sla.solve_triangular(U2, E.T[self.j0:], trans='T', lower=False, check_finite=False)
+            self.schur = sla.cho_factor(self.Y.T @ self.Y, lower=True, check_finite=False)
 
     def solve(self, r, re):
         """dx with K dx + E' dnu = r, E dx = re; returns (dx, dnu)."""
-        y = sla.cho_solve(self.c, r, check_finite=False)
+        w = sla.solve_triangular(self.U, r, trans='T', lower=False, check_finite=False)
         if not len(self.E):
-            return y, np.zeros(0)
-        dnu = sla.cho_solve(self.schur, self.E @ y - re, check_finite=False)
-        return y - self.KiEt @ dnu, dnu
+            dnu = np.zeros(0)
+        else:
+            dnu = sla.cho_solve(self.schur, self.Y.T @ w[self.j0:] - re, check_finite=False)
+            w[self.j0:] -= self.Y @ dnu
+        return sla.solve_triangular(self.U, w, lower=False, check_finite=False), dnu
 
 
 def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=1.0, x0=None):
@@ -206,6 +225,7 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
     eye = np.eye(n)
     q_norm = max(1.0, float(np.linalg.norm(q)))
     x, nu, S, Z, s, z = _initial_point(P, q, E, lmi, lin, eye, mu0, x0)
+    threads = _factor_threads(nv)
     status, it = 'max_iterations', 0
     gap, pres, dres = np.inf, np.inf, np.inf
     best = None                     # (measure, x, Z, gap, pres, dres): returned if the end stalls
@@ -213,12 +233,13 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
     degree = lmi.n_blocks * n + len(lin.h)
     data_norm = max(1.0, np.sqrt(np.sum(np.abs(C) ** 2) + lin.h @ lin.h))
     for it in range(1, max_iter + 1):
-        rd = P @ x + q + E.T @ nu - lmi.adjoint(Z) - lin.adjoint(z)
+        Px = P @ x
+        rd = Px + q + E.T @ nu - lmi.adjoint(Z) - lin.adjoint(z)
         re = E @ x
         rpM = lmi.apply(x) - S - C
         rpl = lin.apply(x) - s - lin.h
         gap = _inner(S, Z) + float(s @ z)
-        pcost = 0.5 * x @ (P @ x) + q @ x
+        pcost = 0.5 * x @ Px + q @ x
         pres = np.sqrt(np.sum(np.abs(rpM) ** 2) + rpl @ rpl + re @ re) / data_norm
         dres = float(np.linalg.norm(rd)) / q_norm
         measure = max(pres / tol, dres / tol, gap / max(1.0, abs(pcost)) / gap_tol)   # <= 1: optimal
@@ -229,9 +250,7 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
             break
         try:
             sc = _Scaling(S, Z)
-            # One BLAS thread (the trainer's setting): measured inside this loop, two threads made
-            # the 1809^2 Cholesky slower (50-105 ms against 48 ms): the idle second core wakes late.
-            kkt = _Kkt(lambda: _normal_matrix(P, lmi.schur(sc.Winv), lin.diag(z / s)), E)
+            kkt = _Kkt(lambda: _normal_matrix(P, lmi, sc.Winv, lin.diag(z / s)), E, threads)
         except np.linalg.LinAlgError as exc:
             status = f'numerical_error: {exc}'
             break
@@ -249,6 +268,21 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
         _, x, Z, gap, pres, dres = best
     return IpmResult(x=x, status=status, iterations=it, gap=float(gap), primal_residual=float(pres),
                      dual_residual=float(dres), Z=Z)
+
+
+def _factor_threads(nv):
+    """Context that runs the Cholesky of K on two BLAS threads when K is large and two cores are free.
+
+    The trainer pins BLAS to one thread (its small kernels run faster so), and so did this loop
+    once; measured inside it on nv = 1809, two threads for everything made each iteration slower
+    (the batched 3x3 algebra and the solves lost more than the factorisation gained), while two
+    threads for the factorisation alone took it from 48 ms to 29 ms.
+    """
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else (os.cpu_count() or 1)
+    if nv < _THREADED_FACTOR or cores < 2:
+        return nullcontext
+    controller = ThreadpoolController()
+    return lambda: controller.limit(limits=2, user_api='blas')
 
 
 class _Step:
@@ -273,32 +307,35 @@ class _Step:
         Adx, Gdx = lmi.apply(dx), lin.apply(dx)
         return dx, dnu, Adx + self.rpM, tM - Wi @ Adx @ Wi, Gdx + self.rpl, tl - zs * Gdx
 
-    def to_boundary(self, d):
-        """Largest step keeping S, Z, s, z in their cones."""
+    def to_boundary(self, d, scaled=None):
+        """Largest step keeping S, Z, s, z in their cones; ``scaled`` receives the scaled dS, dZ."""
         sc = self.sc
-        return min(sc.max_step(sc.scale_s(d[2])), sc.max_step(sc.scale_z(d[3])),
-                   _lin_step(self.s, d[4]), _lin_step(self.z, d[5]))
+        dS, dZ = sc.scale_s(d[2]), sc.scale_z(d[3])
+        if scaled is not None:
+            scaled.extend((dS, dZ))
+        return min(sc.max_step(dS), sc.max_step(dZ), _lin_step(self.s, d[4]), _lin_step(self.z, d[5]))
 
     def mehrotra(self, mu, degree, eye):
         """Predictor, centring sigma = (mu_aff / mu)^3, and the combined step with the corrector."""
         S, Z, s, z = self.S, self.Z, self.s, self.z
         aff = self.newton(-S, -s)
-        a = min(1.0, self.to_boundary(aff))
+        scaled = []
+        a = min(1.0, self.to_boundary(aff, scaled))
         mu_aff = (_inner(S + a * aff[2], Z + a * aff[3]) + float((s + a * aff[4]) @ (z + a * aff[5]))) / degree
         sigma = min(1.0, max(0.0, mu_aff / mu)) ** 3
-        d = self._corrected(aff, sigma * mu, eye)
+        d = self._corrected(aff, scaled, sigma * mu, eye)
         return d, min(1.0, _STEP_FRACTION * self.to_boundary(d))
 
-    def _corrected(self, pred, target, eye):
+    def _corrected(self, pred, pred_scaled, target, eye):
         """Direction with centring target sigma mu and the second-order term of ``pred``.
 
         In the scaled space S and Z are both diag(lam); the Jordan product lam o X = R is solved
-        entry-wise, X_ij = 2 R_ij / (lam_i + lam_j).
+        entry-wise, X_ij = 2 R_ij / (lam_i + lam_j). ``pred_scaled``: pred's scaled dS, dZ.
         """
         sc, s, z = self.sc, self.s, self.z
-        dSa, dZa = sc.scale_s(pred[2]), sc.scale_z(pred[3])
+        dSa, dZa = pred_scaled
         lam = sc.lam
-        R = target * eye - 0.5 * (dSa @ dZa + dZa @ dSa)
+        R = target * eye - _herm(dSa @ dZa)          # (dSa dZa + dZa dSa) / 2, both Hermitian
         n = len(eye)
         R[:, np.arange(n), np.arange(n)] -= lam ** 2
         X = 2.0 * R / (lam[:, :, None] + lam[:, None, :])

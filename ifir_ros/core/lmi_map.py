@@ -17,8 +17,11 @@ strided views of the two lag tables: O(nc^4 (L log L + m^2)) instead of na rank-
 (m nc^2)-square matrix. F(theta_q) and the adjoint are FFTs on the grids in the same way.
 """
 import numpy as np
+import scipy.fft
 
 __all__ = ['Theorem1Map']
+
+_FFT_WORKERS = 2        # scipy.fft threads over the columns (measured: 1.7 -> 1.2 ms on 90 x 4096)
 
 
 class Theorem1Map:
@@ -61,6 +64,8 @@ class Theorem1Map:
         self._direct = np.flatnonzero(rest)
         self._D = np.exp(-1j * np.outer(self._d, self.angles[self._direct]))   # (3m - 2, n_direct)
         self._K = None
+        self._buffers = {}
+        self._pairs = _SchurPairs(self.nc)
 
     def extended(self, angles, levels):
         """The same map with more angles; its first n_blocks blocks are this map's."""
@@ -73,10 +78,14 @@ class Theorem1Map:
         On a grid theta_q = pi q / L the sum is bin d mod 2L of the length-2L DFT of X placed at q.
         """
         out = self._D @ X[self._direct]
-        for L, rows, q in self._groups:
-            Y = np.zeros((X.shape[1], 2 * L), complex)
+        for g, (L, rows, q) in enumerate(self._groups):
+            # Columns off the grid's angles stay zero: only columns q are ever written.
+            key = (g, X.shape[1])
+            if key not in self._buffers:
+                self._buffers[key] = np.zeros((X.shape[1], 2 * L), complex)
+            Y = self._buffers[key]
             Y[:, q] = X[rows].T
-            out += np.fft.fft(Y, axis=1)[:, self._d % (2 * L)].T
+            out += scipy.fft.fft(Y, axis=1, workers=_FFT_WORKERS)[:, self._d % (2 * L)].T
         return out
 
     @property
@@ -119,23 +128,27 @@ class Theorem1Map:
         out[self.nh:] = 0.5 * np.real(Z[0] + Z[0].T).ravel()
         return out
 
-    def schur(self, T):
-        """(nv, nv) matrix of x -> adjoint(T A(x) T), blocks T Hermitian: its LOWER TRIANGLE.
+    def schur(self, T, base=None):
+        """(nv, nv) matrix of x -> adjoint(T A(x) T), blocks T Hermitian, plus ``base``: its LOWER TRIANGLE.
 
         The matrix is symmetric and the interior-point method's Cholesky reads the lower triangle
         only, so the upper one is not written; the storage is reused from call to call (a fresh
-        26 MB array per iteration cost its page faults).
+        26 MB array per iteration cost its page faults). ``base`` (nv, nv), optional, is added
+        block row by block row while that row is in cache (the cost's Hessian: one pass less).
         """
         m, nc = self.m, self.nc
         n2 = nc * nc
-        TF = T[1:]
-        n4 = n2 * n2
-        prods = np.empty((len(TF), 2 * n4), complex)
-        prods[:, :n4] = np.einsum('qbi,qja->qijab', TF, TF).reshape(len(TF), -1)     # Hankel terms
-        prods[:, n4:] = np.einsum('qai,qjb->qijab', TF, TF).reshape(len(TF), -1)     # Toeplitz terms
+        pr = self._pairs
+        T9 = T[1:].reshape(-1, n2)
+        # The Hankel products T_bi T_ja are symmetric under (ij) <-> (ab) and the Toeplitz ones
+        # T_ai T_jb conjugate: the sums of the n2 (n2 + 1) / 2 pairs with (ij) <= (ab) give all.
+        prods = np.concatenate([T9[:, pr.h1] * T9[:, pr.h2], T9[:, pr.t1] * T9[:, pr.t2]], axis=1)
         sums = self._phase_sums(prods)
-        U = 2.0 * np.ascontiguousarray(sums[m - 1:, :n4].real)           # lags k + l = 0..2m-2
-        V = 2.0 * np.ascontiguousarray(sums[:2 * m - 1, n4:].real)       # lags k - l = -(m-1)..m-1
+        nu = len(pr.h1)
+        U = 2.0 * sums[m - 1:, :nu].real[:, pr.full]                # lags k + l = 0..2m-2
+        Vu = 2.0 * sums[:2 * m - 1, nu:].real                      # lags k - l = -(m-1)..m-1
+        # Swapped pairs: Re sum e^{-jd theta} conj(p) at lag d is the pair's own sum at lag -d.
+        V = np.where(pr.swapped[None, :], Vu[::-1][:, pr.full], Vu[:, pr.full])
         if self._K is None:
             self._K = np.zeros((self.nv, self.nv))
         K = self._K
@@ -143,9 +156,33 @@ class Theorem1Map:
         hank, toep = _hankel_view(U, m, n2), _toeplitz_view(V, m, n2)
         for k in range(m):                   # block rows k, columns l <= k: the lower triangle
             np.add(hank[k, :, :k + 1], toep[k, :, :k + 1], out=block[k, :, :k + 1])
-        K[self.nh:, :self.nh] = 0.0
-        K[self.nh:, self.nh:] = _gamma_schur(T[0])
+            if base is not None:
+                r0, r1 = k * n2, (k + 1) * n2
+                K[r0:r1, :r1] += base[r0:r1, :r1]
+        K[self.nh:, :self.nh] = 0.0 if base is None else base[self.nh:, :self.nh]
+        K[self.nh:, self.nh:] = _gamma_schur(T[0]) + (0.0 if base is None else base[self.nh:, self.nh:])
         return K
+
+
+class _SchurPairs:
+    """Index maps of the products behind the Schur matrix, over pairs (u, v) = ((i, j), (a, b)).
+
+    h1, h2 (Hankel T_bi T_ja) and t1, t2 (Toeplitz T_ai T_jb) index the row-major T for the
+    pairs with u <= v; ``full`` maps each of the n2^2 pairs u * n2 + v to its u <= v column and
+    ``swapped`` marks u > v.
+    """
+
+    def __init__(self, nc):
+        n2 = nc * nc
+        u, v = np.triu_indices(n2)
+        i, j = np.divmod(u, nc)
+        a, b = np.divmod(v, nc)
+        self.h1, self.h2 = b * nc + i, j * nc + a
+        self.t1, self.t2 = a * nc + i, j * nc + b
+        col = np.zeros((n2, n2), int)
+        col[u, v] = col[v, u] = np.arange(len(u))
+        self.full = col.ravel()
+        self.swapped = np.greater.outer(np.arange(n2), np.arange(n2)).ravel()
 
 
 def _folded(X, n):

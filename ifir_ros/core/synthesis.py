@@ -34,6 +34,14 @@ so no zig-zag) in a primal-dual interior-point method whose normal matrix Theore
 assembles in O(m^2 nc^4) (:mod:`.lmi_map`): 15-30 iterations of one dense Cholesky each, 1.5-1.9 s
 on that case against 46-62 s for the exchange method. ``auto`` starts with ``dual`` and hands MIMO
 problems over once the working set outgrows max(nv/8, 300) rows.
+
+Between its LMIs the interior-point optimum can dip below eps (it pins F at the LMIs and F falls
+between them by up to L2 h^2 / 8). Rather than solve again with LMIs at the dips (each solve
+~25 Cholesky factorisations), :mod:`.lift` adds nonnegative Fejer bumps c_k I to the diagonal of
+H_k, which raise lambda_min F by exactly their value: one small QP for the cheapest such lift.
+It is kept when its cost is within ``lift_gap`` of the first solve's lower bound (measured on
+the bench's synthetic 3x3 case: 1 solve and +0.04 % cost against the 2^14-angle optimum, where
+repair LMIs took 4 solves for the same cost).
 """
 import time
 from dataclasses import dataclass, field, replace
@@ -43,6 +51,7 @@ import scipy.linalg as sla
 
 from .errors import InputError
 from .passivity import certify, certify_detail, direct_hermitian, fir_hermitian, local_minima, _lam_min
+from .lift import fejer_bumps, lift_weights
 from .lmi_ipm import solve_lmi_qp
 from .lmi_map import Theorem1Map
 from .qp import QP, SOLVERS, solve_qp
@@ -60,6 +69,7 @@ _IPM_FEAS_TOL = 1e-8           # relative residuals (F >= eps I holds to this x 
 _IPM_GAP_TOL = 1e-4            # relative duality gap; measured on cartesian_mimo_mr2: cost within
                                # 3e-6 of the 1e-6 solution, 3 fewer iterations (every iterate is
                                # strictly inside the LMIs, so stopping early never costs passivity)
+_LIFT_ROWS = 8192             # lift QP rows at most (angles below eps on the certificate grid)
 _SWITCH_FRACTION = 0.125       # 'auto': exchange -> interior point once rows > this x variables
 _SWITCH_ROWS = 300             # ... and more than this many rows
 _GAMMA_TOL = 1e-7              # relative: Gamma eigenvalues above -this x max|eig| count as >= 0
@@ -100,6 +110,11 @@ class SynthesisOptions:
     ipm_grid_factor : int >= 0. 'ipm' method: F >= eps I is imposed from the start at Theorem 1's
         samples and on a uniform grid of the power of two >= ipm_grid_factor * m intervals (0: the
         samples only); dips between them are added in further solves.
+    lift_gap : float >= 0. 'ipm' method, after a failed certificate: the dips are first lifted by
+        nonnegative Fejer bumps (:mod:`.lift`, exact, one small QP), and the lifted controller is
+        kept if its cost is within this fraction of the first solve's lower bound on Theorem 1's
+        problem with F >= eps I on all of [0, pi]; otherwise dips join as LMIs and the problem is
+        solved again. 0: never lift (the best cost, at the price of further solves).
     """
 
     enforce_passivity: bool = True
@@ -118,7 +133,8 @@ class SynthesisOptions:
     time_limit: float = 0.0
     deep_cut: float = 0.02
     prune_rounds: int = 3
-    ipm_grid_factor: int = 4
+    ipm_grid_factor: int = 8
+    lift_gap: float = 1e-2
 
     def __post_init__(self):
         _require(self.eps >= 0 and np.isfinite(self.eps), 'eps', 'must be finite and >= 0')
@@ -143,6 +159,7 @@ class SynthesisOptions:
                  'must be an integer >= 0')
         _require(int(self.ipm_grid_factor) == self.ipm_grid_factor and self.ipm_grid_factor >= 0,
                  'ipm_grid_factor', 'must be an integer >= 0')
+        _require(self.lift_gap >= 0 and np.isfinite(self.lift_gap), 'lift_gap', 'must be finite and >= 0')
 
 
 def _require(ok, name, message):
@@ -165,7 +182,12 @@ class SynthesisResult:
     rounds : int. Solves performed.
     n_constraints : int. Rows in the last solve (box rows counted only where explicit).
     timings : dict. Seconds by stage ('solve', 'certificate', 'cuts').
-    solver : str. 'daqp/dual' (backend/method), 'ipm', or 'auto: daqp/dual, then ipm' after a hand-over.
+    solver : str. 'daqp/dual' (backend/method), 'ipm', or 'auto: daqp/dual, then ipm' after a hand-over;
+        ' + lift' when the certified controller is a lifted interior-point solution.
+    lower_bound : float. A lower bound on the cost of Theorem 1's problem with F >= eps I on all
+        of [0, pi] (the first interior-point solve's dual bound, to its residual tolerance), NaN
+        where no method gave one; ``objective / lower_bound - 1`` bounds how far the result is
+        from that optimum.
     """
 
     H: np.ndarray
@@ -177,6 +199,7 @@ class SynthesisResult:
     n_constraints: int
     timings: dict = field(default_factory=dict)
     solver: str = ''
+    lower_bound: float = float('nan')
 
 
 # ------------------------------------------------------------------------------- parameter layout
@@ -679,7 +702,7 @@ def _passive(gram, R, options):
                 timings[k] += res.timings[k]
             if res.status == 'certified':
                 return replace(res, rounds=rounds + res.rounds, timings=timings,
-                               solver=f'auto: {options.solver}/dual, then ipm')
+                               solver=f'auto: {options.solver}/dual, then {res.solver}')
     else:
         state.status = f'not_certified: no certificate after {options.max_rounds} rounds'
     return _result(gram, lay, options, x, cert, state, rounds, engine.n_constraints, timings, method)
@@ -688,8 +711,10 @@ def _passive(gram, R, options):
 def lmi_angles(m, options):
     """Angles where the interior-point method imposes F >= eps I from the start, and their grids.
 
-    Theorem 1's q pi / M, and a uniform grid of the power of two >= ipm_grid_factor * m intervals
-    (none for 0).
+    A uniform grid of the power of two >= ipm_grid_factor * m intervals, and Theorem 1's q pi / M
+    unless that grid is already at least as fine (then the samples are kept by the lift or by
+    repair LMIs, see :func:`_passive_ipm`; their extra blocks would cost per iteration and stop
+    nothing the finer grid does not). ipm_grid_factor = 0: Theorem 1's samples alone.
 
     Returns
     -------
@@ -699,9 +724,19 @@ def lmi_angles(m, options):
     if not options.ipm_grid_factor:
         return grid, (options.grid_M,)
     n = _power_of_two_at_least(options.ipm_grid_factor * m)
-    extra = np.linspace(0.0, np.pi, n + 1)
-    far = np.min(np.abs(extra[:, None] - grid[None, :]), axis=1) > 1e-9 * np.pi / n
-    return np.concatenate([grid, extra[far]]), (options.grid_M, n)
+    uniform = np.linspace(0.0, np.pi, n + 1)
+    if n >= options.grid_M:
+        return uniform, (n,)
+    far = np.min(np.abs(uniform[:, None] - grid[None, :]), axis=1) > 1e-9 * np.pi / n
+    return np.concatenate([grid, uniform[far]]), (options.grid_M, n)
+
+
+def _sample_violations(H, options):
+    """Theorem 1's angles q pi / M where lambda_min F < eps (to 1e-9 relative): (angles, lambda)."""
+    th, F = fir_hermitian(H, options.grid_M)
+    lam = _lam_min(F)
+    bad = np.flatnonzero(lam < options.eps - 1e-9 * max(options.eps, 1e-12 * _scale_of(H)))
+    return th[bad], lam[bad]
 
 
 def _passive_ipm(gram, R, lay, options, extra_angles=()):
@@ -709,8 +744,11 @@ def _passive_ipm(gram, R, lay, options, extra_angles=()):
 
     The LMIs start at :func:`lmi_angles` and ``extra_angles`` (the cut angles of an exchange
     method that handed over; its iterate, the unconstrained fit or close to it, is no better a
-    start than the IPM's own, measured). Should the certificate fail, :func:`_repair_lmis` adds
-    LMIs at the dips and failing angles and the problem is solved again (a new round).
+    start than the IPM's own, measured). A solution is taken when it is certified and meets
+    Theorem 1's samples (which need not be LMIs here). Otherwise it is lifted (:func:`_lifted`)
+    if that costs at most (1 + lift_gap) x the first solve's lower bound; failing that,
+    :func:`_repair_lmis` adds LMIs at the dips, failing angles and violated samples, and the
+    problem is solved again (a new round).
     """
     timings = {'solve': 0.0, 'cuts': 0.0, 'certificate': 0.0}
     t0 = time.perf_counter()
@@ -726,14 +764,17 @@ def _passive_ipm(gram, R, lay, options, extra_angles=()):
     scale = max(float(np.trace(R)) / len(R), 1e-300)
     # blockdiag(R, ..., R) in the operator's order (k, i, j), Gamma as k = m: delta_ia R[(k, j), (l, b)]
     R4 = (R / scale).reshape(lay.m + 1, lay.nc, lay.m + 1, lay.nc)
-    P = np.einsum('kjlb,ia->kijlab', R4, np.eye(lay.nc)).reshape(lay.nv, lay.nv)
+    P6 = np.zeros((lay.m + 1, lay.nc, lay.nc, lay.m + 1, lay.nc, lay.nc))
+    for i in range(lay.nc):
+        P6[:, i, :, :, i, :] = R4
+    P = P6.reshape(lay.nv, lay.nv)
     q = -gram.b.ravel()[perm] / scale
     E, lb, ub = lay.E[:, perm], lay.lb[perm], lay.ub[perm]
     L = _cholesky(R)                        # the unconstrained fit, block by block: the IPM's start
     x_free = sla.cho_solve((L, True), gram.b.T, check_finite=False).T.ravel()[perm]
     timings['solve'] += time.perf_counter() - t0
     state = _LoopState(options.eps)
-    x, cert, rounds = None, None, 0
+    x, cert, rounds, lower, lifted = None, None, 0, np.nan, False
     for rounds in range(1, min(options.max_rounds, _IPM_ROUNDS) + 1):
         t0 = time.perf_counter()
         res = solve_lmi_qp(P, q, E, op, lb, ub, tol=max(options.tol, _IPM_FEAS_TOL), gap_tol=_IPM_GAP_TOL,
@@ -745,12 +786,37 @@ def _passive_ipm(gram, R, lay, options, extra_angles=()):
             break
         x = np.empty(lay.nv)
         x[perm] = res.x
-        Hf, cert, failing = _certified(lay, x, options, timings)
-        if cert.certified:
-            state.status = 'certified'
-            break
+        if rounds == 1:
+            # Every LMI of the first solve is at eps, so it relaxes F >= eps I on all of [0, pi]:
+            # its cost less the duality gap (in cost units) bounds that problem's optimum below.
+            lower = gram.cost(x.reshape(lay.nc, lay.p)) - 2.0 * scale * res.gap / gram.n
+        t1 = time.perf_counter()
+        Hf, Gf = _finalise(lay, x)
+        th, lam = _grid_lam_min(Hf, options.certificate_grid)
+        timings['cuts'] += time.perf_counter() - t1
+        cert = None
+        if lam.min() >= 0.0:                 # below 0 on the grid the certificate fails for sure
+            Hf, cert, failing = _certified(lay, x, options, timings)
+            samples, _ = _sample_violations(Hf, options)
+            if cert.certified and not len(samples):
+                state.status = 'certified'
+                break
+        if options.lift_gap > 0:
+            x_lift = _lifted(gram, lay, Hf, Gf, th, lam, options, timings,
+                             max_cost=(1.0 + options.lift_gap) * lower)
+            if x_lift is not None:
+                H_lift, cert_lift, _ = _certified(lay, x_lift, options, timings)
+                if cert_lift.certified and not len(_sample_violations(H_lift, options)[0]):
+                    x, cert, lifted, state.status = x_lift, cert_lift, True, 'certified'
+                    break
+        if cert is None:
+            Hf, cert, failing = _certified(lay, x, options, timings)
+            samples, _ = _sample_violations(Hf, options)
         t1 = time.perf_counter()
         angles, levels = _repair_lmis(Hf, failing, op.angles, options, n_search, tol_f)
+        fresh = _new_angles(np.concatenate([op.angles, angles]), samples, np.pi / n_search)
+        angles = np.concatenate([angles, samples[fresh]])
+        levels = np.concatenate([levels, np.full(len(fresh), options.eps)])
         timings['cuts'] += time.perf_counter() - t1
         if not len(angles):
             state.status = (f'not_certified: certificate bound {cert.bound:.3g} and no dip or failing '
@@ -760,7 +826,66 @@ def _passive_ipm(gram, R, lay, options, extra_angles=()):
     else:
         state.status = f'not_certified: no certificate after {rounds} interior-point solves'
     n_rows = (op.n_blocks - 1) * lay.nc + int(np.sum(np.isfinite(lay.lb)) + np.sum(np.isfinite(lay.ub)))
-    return _result(gram, lay, options, x, cert, state, rounds, n_rows, timings, 'ipm')
+    out = _result(gram, lay, options, x, cert, state, rounds, n_rows, timings, 'ipm')
+    return replace(out, lower_bound=float(lower), solver='ipm + lift' if lifted else out.solver)
+
+
+def _lifted(gram, lay, H, G, th, lam, options, timings, max_cost):
+    """The controller (H, G) with its dips lifted by Fejer bumps (:mod:`.lift`), as a layout x, if
+    that costs at most max_cost; else None (also when nothing needs lifting).
+
+    ``th``, ``lam``: lambda_min F of H on the certificate's grid. Rows: the grid angles below
+    eps (1 - _VIOLATION_FRACTION), lifted to eps plus the most F can fall between two grid
+    angles (L2 h^2 / 8, as in :func:`find_dips`), and Theorem 1's samples below eps, lifted to
+    eps. F pinned at eps over a band (second-order M_r) is left as it is: there the certificate
+    decides, and lifting it would cost without need. The bumps sit at the rows' local minima
+    and the samples, with widths m, m/2, m/4, m/8, and a uniform lift.
+    """
+    t0 = time.perf_counter()
+    k = np.arange(lay.m, dtype=float)
+    slack = 2.0 * np.sum(k ** 2 * np.linalg.norm(H, ord=2, axis=(1, 2))) * (th[1] - th[0]) ** 2 / 8
+    below = np.flatnonzero(lam < options.eps * (1.0 - _VIOLATION_FRACTION))
+    if len(below) > _LIFT_ROWS:           # broad dips: every few angles, and every local minimum
+        minima = local_minima(th, lam)
+        below = np.union1d(below[::-(-len(below) // _LIFT_ROWS)], np.intersect1d(minima, below))
+    samples, lam_samples = _sample_violations(H, options)
+    rows = np.concatenate([th[below], samples])
+    levels = np.concatenate([np.full(len(below), options.eps + slack), np.full(len(samples), options.eps)])
+    out = None
+    if len(rows):
+        minima = local_minima(th, lam)
+        minima = minima[lam[minima] < options.eps * (1.0 - _VIOLATION_FRACTION)]
+        centres = th[minima[np.argsort(lam[minima], kind='stable')][:options.max_cuts_per_round]]
+        centres = np.concatenate([centres, samples[:max(0, options.max_cuts_per_round - len(centres))]])
+        widths = sorted({n for n in (lay.m, lay.m // 2, lay.m // 4, lay.m // 8) if n >= 2})
+        C = fejer_bumps(lay.m, centres, widths)
+        # Delta theta_i = C' alpha at the diagonal entries H_k[i, i] (positions k nc + i of theta_i).
+        theta = pack_theta(H, G)
+        idx = [np.arange(lay.m) * lay.nc + i for i in range(lay.nc)]
+        Q = sum(C @ gram.R[np.ix_(j, j)] @ C.T for j in idx) * (2.0 / gram.n)
+        f = sum(C @ (gram.R @ theta[i] - gram.b[i])[j] for i, j in enumerate(idx)) * (2.0 / gram.n)
+        # The box bounds hold for the lifted diagonal too (a clipped lift would not lift).
+        diag = np.array([theta[i, j] for i, j in enumerate(idx)])
+        lb = np.array([lay.lb[i * lay.p + j] for i, j in enumerate(idx)])
+        ub = np.array([lay.ub[i * lay.p + j] for i, j in enumerate(idx)])
+        room = (np.max(lb - diag, axis=0), np.min(ub - diag, axis=0))
+        alpha = lift_weights(np.concatenate([lam[below], lam_samples]), rows, levels, C, Q, f,
+                             coef_bounds=room, tol=options.tol)
+        if alpha is not None:
+            step = C.T @ alpha
+            lifted = theta.copy()
+            for i, j in enumerate(idx):
+                lifted[i, j] += step
+            if gram.cost(lifted) <= max_cost:
+                out = lifted.ravel()
+    timings['cuts'] += time.perf_counter() - t0
+    return out
+
+
+def _grid_lam_min(H, n_grid):
+    """Angles pi q / n_grid and lambda_min F there (the certificate's grid, without its bound)."""
+    th, F = fir_hermitian(H, n_grid)
+    return th, _lam_min(F)
 
 
 def _certified(lay, x, options, timings):

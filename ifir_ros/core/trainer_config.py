@@ -29,6 +29,9 @@ TRAINER_SCHEMA = Schema('trainer', (
     Param('passivity.method', 'string', 'auto', 'auto: exchange method, handed to the interior-point '
           'method when many constraints bind (MIMO); dual / primal: exchange method only; ipm: '
           'interior-point method on the sampled LMIs', choices=('auto', 'dual', 'primal', 'ipm')),
+    Param('passivity.lift_gap', 'double', 0.01, 'interior-point method: keep a Fejer-lifted controller '
+          'whose cost is within this fraction of the lower bound instead of solving again (0: never lift)',
+          min=0.0),
     Param('baselines', 'string[]', ['pid'], 'also train any of: pid, ifir_unconstrained'),
     Param('solver', 'string', 'daqp', 'QP backend', choices=('daqp', 'osqp', 'piqp', 'clarabel')),
     Param('ridge', 'double', 0.0, 'ridge regularisation added to the Gram matrix (relative to its trace/p)',

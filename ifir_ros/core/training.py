@@ -192,7 +192,7 @@ def _train_ifir(name, gram, config, passive, stage_times, cond, ridge, say):
         enforce_passivity=passive, eps=config['passivity.eps'], grid_M=config['passivity.grid_M'],
         rho0=config['passivity.rho0'], rho=config['passivity.rho'], ridge=ridge,
         solver=config['solver'], method=config['passivity.method'], max_rounds=config['passivity.max_rounds'],
-        certificate_grid=config['passivity.certificate_grid'])
+        certificate_grid=config['passivity.certificate_grid'], lift_gap=config['passivity.lift_gap'])
     say(f'{name}: solving ({"passive" if passive else "unconstrained"}, solver {options.solver})')
     sol = synthesize_ifir(gram, options)
     if passive and not sol.certificate.certified:
@@ -208,6 +208,8 @@ def _train_ifir(name, gram, config, passive, stage_times, cond, ridge, say):
     training = {'samples': int(gram.n), 'seconds': round(seconds, 4), 'solver': sol.solver,
                 'status': str(sol.status), 'objective': float(sol.objective), 'rounds': int(sol.rounds),
                 'gram_condition': float(cond), 'timings': {k: round(v, 5) for k, v in times.items()}}
+    if np.isfinite(sol.lower_bound):
+        training['objective_lower_bound'] = float(sol.lower_bound)
     return ControllerSpec(kind='ifir', ts=config['ts'], nc=gram.nc, order=gram.m, H=sol.H, Gamma=sol.Gamma,
                           reference_model=config.reference_model, passivity=cert, training=training)
 

@@ -316,25 +316,8 @@ def test_siso_auto_stays_with_the_exchange_method(siso):
     assert res.solver == 'daqp/dual'
 
 
-def test_interior_point_rounds_repair_dips_between_its_lmis():
-    """With Theorem 1's 9 samples alone (ipm_grid_factor=0) the first interior-point optimum dips
-    below 0 between them (as in the exchange method's regression above); the dips join as lifted
-    LMIs and a later solve is certified, also on a 2^20 grid."""
-    rng = np.random.default_rng(11)
-    n, m = 4000, 60
-    e = rng.standard_normal(n)
-    k = np.arange(m)
-    h = 0.9 ** k * np.cos(1.3 * k) * 2.0
-    h[0] = 0.2
-    u = np.convolve(e, h)[:n] + 0.01 * rng.standard_normal(n)
-    g = dense_gram(e, u, m, TS)
-    res = synthesize_ifir(g, SynthesisOptions(eps=1e-3, grid_M=8, method='ipm', ipm_grid_factor=0, lift_gap=0.0))
-    assert res.status == 'certified' and res.rounds > 1 and res.solver == 'ipm'
-    assert min_eig_grid(res.H, 2 ** 20)[1].min() >= 0.0
-    assert res.certificate.bound <= min_eig_grid(res.H, 2 ** 20)[1].min()
-
-
 def _dipping_siso_gram():
+    """A SISO fit whose sampled-LMI optimum dips between sparse samples (m = 60)."""
     rng = np.random.default_rng(11)
     n, m = 4000, 60
     e = rng.standard_normal(n)
@@ -342,6 +325,17 @@ def _dipping_siso_gram():
     h = 0.9 ** k * np.cos(1.3 * k) * 2.0
     h[0] = 0.2
     return dense_gram(e, np.convolve(e, h)[:n] + 0.01 * rng.standard_normal(n), m, TS)
+
+
+def test_interior_point_rounds_repair_dips_between_its_lmis():
+    """With Theorem 1's 9 samples alone (ipm_grid_factor=0) the first interior-point optimum dips
+    below 0 between them (as in the exchange method's regression above); the dips join as lifted
+    LMIs (no Fejer lift here: lift_gap = 0) and a later solve is certified, also on a 2^20 grid."""
+    g = _dipping_siso_gram()
+    res = synthesize_ifir(g, SynthesisOptions(eps=1e-3, grid_M=8, method='ipm', ipm_grid_factor=0, lift_gap=0.0))
+    assert res.status == 'certified' and res.rounds > 1 and res.solver == 'ipm'
+    assert min_eig_grid(res.H, 2 ** 20)[1].min() >= 0.0
+    assert res.certificate.bound <= min_eig_grid(res.H, 2 ** 20)[1].min()
 
 
 def test_interior_point_lifts_its_dips_instead_of_solving_again():

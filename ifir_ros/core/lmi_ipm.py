@@ -121,18 +121,15 @@ class _Scaling:
     def scale_s(self, dS):
         return _ct(self.rti) @ dS @ self.rti             # r^-1 dS r^-H
 
-    def scale_z(self, dZ):
-        return _ct(self.r) @ dZ @ self.r
-
     def max_step(self, dS_scaled):
         """Largest t with diag(lam) + t dS_scaled >= 0 (inf when none binds)."""
         isq = 1.0 / np.sqrt(self.lam)
-        M = _herm(dS_scaled * isq[:, :, None] * isq[:, None, :])
+        M = dS_scaled * isq[:, :, None] * isq[:, None, :]
         if M.shape[1] == 3:
-            lam, err = lam_min_3x3(M)
+            lam, err = lam_min_3x3(M)                # reads the diagonal and upper triangle only
             w = lam - err                          # a lower bound: the step stays inside
         else:
-            w = np.linalg.eigvalsh(M)[:, 0]
+            w = np.linalg.eigvalsh(_herm(M))[:, 0]
         worst = float(np.max(-w, initial=0.0))
         return np.inf if worst <= 0 else 1.0 / worst
 
@@ -259,9 +256,9 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
         if a < _MIN_STEP:
             status = f'numerical_error: step {a:.2g}'
             break
-        x, nu = x + a * d[0], nu + a * d[1]
-        S, Z = _herm(S + a * d[2]), _herm(Z + a * d[3])
-        s, z = s + a * d[4], z + a * d[5]
+        x, nu = x + a * d.dx, nu + a * d.dnu
+        S, Z = _herm(S + a * d.dS), _herm(Z + a * d.dZ)
+        s, z = s + a * d.ds, z + a * d.dz
     if status != 'optimal' and best is not None and best[0] <= _ACCEPT:
         status = 'optimal_inaccurate'      # round-off ended the iterations just short of tol
     if status != 'optimal' and best is not None:
@@ -285,6 +282,20 @@ def _factor_threads(nv):
     return lambda: controller.limit(limits=2, user_api='blas')
 
 
+class _Direction:
+    """A Newton direction: dx, dnu, dS and ds, dz, with dS and dZ also in the scaled space
+    (r^-1 dS r^-H, r^H dZ r), where step lengths and the corrector are computed; the unscaled dZ,
+    needed only for the step taken, is formed on demand."""
+
+    def __init__(self, dx, dnu, dS, dS_s, dZ_s, ds, dz, dZ_from):
+        self.dx, self.dnu, self.dS, self.dS_s, self.dZ_s, self.ds, self.dz = dx, dnu, dS, dS_s, dZ_s, ds, dz
+        self._dZ_from = dZ_from
+
+    @property
+    def dZ(self):
+        return self._dZ_from()
+
+
 class _Step:
     """Newton directions of one iteration (one factorisation, two right-hand sides)."""
 
@@ -293,53 +304,59 @@ class _Step:
         self.rd, self.re, self.rpM, self.rpl = rd, re, rpM, rpl
         self.S, self.Z, self.s, self.z = S, Z, s, z
 
-    def newton(self, rcM, rcl):
-        """Directions for complementarity right-hand sides dS + W dZ W = rcM, ds + (s/z) dz = rcl.
+    def newton(self, rcM, rcM_scaled, rcl):
+        """Direction for complementarity right-hand sides dS + W dZ W = rcM, ds + (s/z) dz = rcl.
 
         The other rows are eliminated: dS = A dx + rpM, dZ = W^-1 (rcM - dS) W^-1 (likewise for
-        the bounds), leaving the normal equations in dx.
+        the bounds), leaving the normal equations in dx. Scaled, r^H dZ r = r^-1 (rcM - dS) r^-H,
+        so with ``rcM_scaled`` = r^-1 rcM r^-H (the callers know it in closed form) the scaled dZ
+        costs no product.
         """
-        lmi, lin, Wi = self.lmi, self.lin, self.sc.Winv
+        lmi, lin, sc = self.lmi, self.lin, self.sc
+        Wi = sc.Winv
         zs = self.z / self.s
         tM = Wi @ (rcM - self.rpM) @ Wi
         tl = zs * (rcl - self.rpl)
         dx, dnu = self.kkt.solve(-self.rd + lmi.adjoint(tM) + lin.adjoint(tl), -self.re)
         Adx, Gdx = lmi.apply(dx), lin.apply(dx)
-        return dx, dnu, Adx + self.rpM, tM - Wi @ Adx @ Wi, Gdx + self.rpl, tl - zs * Gdx
+        dS = Adx + self.rpM
+        dS_s = sc.scale_s(dS)
+        return _Direction(dx, dnu, dS, dS_s, rcM_scaled - dS_s, Gdx + self.rpl, tl - zs * Gdx,
+                          lambda: tM - Wi @ Adx @ Wi)
 
-    def to_boundary(self, d, scaled=None):
-        """Largest step keeping S, Z, s, z in their cones; ``scaled`` receives the scaled dS, dZ."""
+    def to_boundary(self, d):
+        """Largest step keeping S, Z, s, z in their cones."""
         sc = self.sc
-        dS, dZ = sc.scale_s(d[2]), sc.scale_z(d[3])
-        if scaled is not None:
-            scaled.extend((dS, dZ))
-        return min(sc.max_step(dS), sc.max_step(dZ), _lin_step(self.s, d[4]), _lin_step(self.z, d[5]))
+        return min(sc.max_step(d.dS_s), sc.max_step(d.dZ_s), _lin_step(self.s, d.ds), _lin_step(self.z, d.dz))
 
     def mehrotra(self, mu, degree, eye):
         """Predictor, centring sigma = (mu_aff / mu)^3, and the combined step with the corrector."""
-        S, Z, s, z = self.S, self.Z, self.s, self.z
-        aff = self.newton(-S, -s)
-        scaled = []
-        a = min(1.0, self.to_boundary(aff, scaled))
-        mu_aff = (_inner(S + a * aff[2], Z + a * aff[3]) + float((s + a * aff[4]) @ (z + a * aff[5]))) / degree
+        s, z, lam = self.s, self.z, self.sc.lam
+        # Predictor: rcM = -S, which is -diag(lam) scaled.
+        aff = self.newton(-self.S, -lam[:, :, None] * eye, -s)
+        a = min(1.0, self.to_boundary(aff))
+        # <S, Z> is invariant under the scaling, where S = Z = diag(lam).
+        Sa, Za = a * aff.dS_s, a * aff.dZ_s
+        Sa[:, np.arange(len(eye)), np.arange(len(eye))] += lam
+        Za[:, np.arange(len(eye)), np.arange(len(eye))] += lam
+        mu_aff = (_inner(Sa, Za) + float((s + a * aff.ds) @ (z + a * aff.dz))) / degree
         sigma = min(1.0, max(0.0, mu_aff / mu)) ** 3
-        d = self._corrected(aff, scaled, sigma * mu, eye)
+        d = self._corrected(aff, sigma * mu, eye)
         return d, min(1.0, _STEP_FRACTION * self.to_boundary(d))
 
-    def _corrected(self, pred, pred_scaled, target, eye):
+    def _corrected(self, pred, target, eye):
         """Direction with centring target sigma mu and the second-order term of ``pred``.
 
         In the scaled space S and Z are both diag(lam); the Jordan product lam o X = R is solved
-        entry-wise, X_ij = 2 R_ij / (lam_i + lam_j). ``pred_scaled``: pred's scaled dS, dZ.
+        entry-wise, X_ij = 2 R_ij / (lam_i + lam_j), and rcM = r X r^H is X scaled.
         """
         sc, s, z = self.sc, self.s, self.z
-        dSa, dZa = pred_scaled
         lam = sc.lam
-        R = target * eye - _herm(dSa @ dZa)          # (dSa dZa + dZa dSa) / 2, both Hermitian
+        R = target * eye - _herm(pred.dS_s @ pred.dZ_s)      # (dS dZ + dZ dS) / 2, both Hermitian
         n = len(eye)
         R[:, np.arange(n), np.arange(n)] -= lam ** 2
         X = 2.0 * R / (lam[:, :, None] + lam[:, None, :])
-        return self.newton(_herm(sc.r @ X @ _ct(sc.r)), (target - s * z - pred[4] * pred[5]) / z)
+        return self.newton(_herm(sc.r @ X @ _ct(sc.r)), X, (target - s * z - pred.ds * pred.dz) / z)
 
 
 def _initial_point(P, q, E, lmi, lin, eye, mu0, x0):

@@ -107,9 +107,9 @@ class SynthesisOptions:
         d cost / d eps).
     prune_rounds : int >= 0. 'dual' method: drop a cut whose multiplier stayed zero over this
         many solves (0: keep every cut).
-    ipm_grid_factor : int >= 0. 'ipm' method: F >= eps I is imposed from the start at Theorem 1's
-        samples and on a uniform grid of the power of two >= ipm_grid_factor * m intervals (0: the
-        samples only); dips between them are added in further solves.
+    ipm_grid_factor : int >= 0. 'ipm' method: F >= eps I is imposed from the start on a uniform
+        grid of the power of two >= ipm_grid_factor * m intervals, and at Theorem 1's samples
+        unless that grid is at least as fine (0: the samples only; see :func:`lmi_angles`).
     lift_gap : float >= 0. 'ipm' method, after a failed certificate: the dips are first lifted by
         nonnegative Fejer bumps (:mod:`.lift`, exact, one small QP), and the lifted controller is
         kept if its cost is within this fraction of the first solve's lower bound on Theorem 1's
@@ -445,8 +445,7 @@ def find_dips(H, eps, n_search, tol, cap):
     """
     th, F = fir_hermitian(H, n_search)
     lam = _lam_min(F)
-    k = np.arange(H.shape[0], dtype=float)
-    slack = 2.0 * np.sum(k ** 2 * np.linalg.norm(H, ord=2, axis=(1, 2))) * (th[1] - th[0]) ** 2 / 8.0
+    slack = _inter_grid_fall(H, th[1] - th[0])
     idx = local_minima(th, lam)
     idx = idx[lam[idx] < eps + slack][:4 * cap]
     if not len(idx):
@@ -578,6 +577,7 @@ class _DualEngine:
     def __init__(self, lay, R, b, options):
         self.lay, self.options = lay, options
         self.L = _cholesky(R)
+        self.eye = np.eye(lay.nv)             # the identity Hessian, once (26 MB at nv = 1809)
         self.y0 = self._l_solve(b.ravel()[:, None])[:, 0]
         self.Z = np.zeros((lay.nv, 0))
         self.d = np.zeros(0)
@@ -616,7 +616,7 @@ class _DualEngine:
     def solve(self):
         nv = self.lay.nv
         up = np.where(self.free, self.d, np.inf)
-        qp = QP(np.eye(nv), -self.y0, np.ascontiguousarray(self.Z.T), self.d, up)
+        qp = QP(self.eye, -self.y0, np.ascontiguousarray(self.Z.T), self.d, up)
         res = solve_qp(qp, self.options.solver, warm_start=self.prev, tol=self.options.tol,
                        time_limit=self.options.time_limit)
         self.n_constraints = len(self.d)
@@ -650,7 +650,7 @@ def _cholesky(Pb):
     base = max(float(np.trace(Pb)) / len(Pb), 1e-300)
     for _ in range(8):
         try:
-            return np.linalg.cholesky(Pb + jitter * np.eye(len(Pb)))
+            return np.linalg.cholesky(Pb + jitter * np.eye(len(Pb)) if jitter else Pb)
         except np.linalg.LinAlgError:
             jitter = base * (1e-14 if jitter == 0 else 100 * jitter / base)
     raise InputError('gram', 'Gram matrix is not positive definite; add ridge regularisation')
@@ -732,10 +732,14 @@ def lmi_angles(m, options):
 
 
 def _sample_violations(H, options):
-    """Theorem 1's angles q pi / M where lambda_min F < eps (to 1e-9 relative): (angles, lambda)."""
+    """Theorem 1's angles q pi / M where lambda_min F < eps: (angles, lambda).
+
+    To 1e-7 eps (plus F's round-off), above the interior-point method's residuals where the
+    samples are its LMIs (~1e-8 of the levels' norm) and within what the tests hold it to (1e-6).
+    """
     th, F = fir_hermitian(H, options.grid_M)
     lam = _lam_min(F)
-    bad = np.flatnonzero(lam < options.eps - 1e-9 * max(options.eps, 1e-12 * _scale_of(H)))
+    bad = np.flatnonzero(lam < options.eps * (1.0 - 1e-7) - 1e-12 * _scale_of(H))
     return th[bad], lam[bad]
 
 
@@ -790,30 +794,14 @@ def _passive_ipm(gram, R, lay, options, extra_angles=()):
             # Every LMI of the first solve is at eps, so it relaxes F >= eps I on all of [0, pi]:
             # its cost less the duality gap (in cost units) bounds that problem's optimum below.
             lower = gram.cost(x.reshape(lay.nc, lay.p)) - 2.0 * scale * res.gap / gram.n
+        outcome, x, verdict = _examine(gram, lay, x, options, timings, (1.0 + options.lift_gap) * lower)
+        cert = verdict.cert
+        if outcome != 'repair':
+            state.status, lifted = 'certified', outcome == 'lifted'
+            break
         t1 = time.perf_counter()
-        Hf, Gf = _finalise(lay, x)
-        th, lam = _grid_lam_min(Hf, options.certificate_grid)
-        timings['cuts'] += time.perf_counter() - t1
-        cert = None
-        if lam.min() >= 0.0:                 # below 0 on the grid the certificate fails for sure
-            Hf, cert, failing = _certified(lay, x, options, timings)
-            samples, _ = _sample_violations(Hf, options)
-            if cert.certified and not len(samples):
-                state.status = 'certified'
-                break
-        if options.lift_gap > 0:
-            x_lift = _lifted(gram, lay, Hf, Gf, th, lam, options, timings,
-                             max_cost=(1.0 + options.lift_gap) * lower)
-            if x_lift is not None:
-                H_lift, cert_lift, _ = _certified(lay, x_lift, options, timings)
-                if cert_lift.certified and not len(_sample_violations(H_lift, options)[0]):
-                    x, cert, lifted, state.status = x_lift, cert_lift, True, 'certified'
-                    break
-        if cert is None:
-            Hf, cert, failing = _certified(lay, x, options, timings)
-            samples, _ = _sample_violations(Hf, options)
-        t1 = time.perf_counter()
-        angles, levels = _repair_lmis(Hf, failing, op.angles, options, n_search, tol_f)
+        angles, levels = _repair_lmis(verdict.H, verdict.failing, op.angles, options, n_search, tol_f)
+        samples = verdict.samples
         fresh = _new_angles(np.concatenate([op.angles, angles]), samples, np.pi / n_search)
         angles = np.concatenate([angles, samples[fresh]])
         levels = np.concatenate([levels, np.full(len(fresh), options.eps)])
@@ -830,56 +818,115 @@ def _passive_ipm(gram, R, lay, options, extra_angles=()):
     return replace(out, lower_bound=float(lower), solver='ipm + lift' if lifted else out.solver)
 
 
+@dataclass(frozen=True)
+class _Verdict:
+    """A controller's certificate, its failing angles and Theorem 1's samples it violates."""
+
+    H: np.ndarray
+    cert: object
+    failing: np.ndarray
+    samples: np.ndarray
+
+    @property
+    def ok(self):
+        return self.cert.certified and not len(self.samples)
+
+
+def _verdict(lay, x, options, timings):
+    H, cert, failing = _certified(lay, x, options, timings)
+    return _Verdict(H, cert, failing, _sample_violations(H, options)[0])
+
+
+def _examine(gram, lay, x, options, timings, max_cost):
+    """An interior-point solution's outcome: ('certified' | 'lifted' | 'repair', x, verdict).
+
+    Taken as it is when certified and meeting Theorem 1's samples; else lifted (:func:`_lifted`)
+    when the lifted controller passes at a cost <= max_cost; else 'repair' with x's own verdict.
+    """
+    t0 = time.perf_counter()
+    H, G = _finalise(lay, x)
+    th, lam = _grid_lam_min(H, options.certificate_grid)
+    timings['cuts'] += time.perf_counter() - t0
+    verdict = None
+    if lam.min() >= 0.0:                     # below 0 on the grid the certificate fails for sure
+        verdict = _verdict(lay, x, options, timings)
+        if verdict.ok:
+            return 'certified', x, verdict
+    if options.lift_gap > 0:
+        x_lift = _lifted(gram, lay, H, G, th, lam, options, timings, max_cost)
+        if x_lift is not None:
+            lifted = _verdict(lay, x_lift, options, timings)
+            if lifted.ok:
+                return 'lifted', x_lift, lifted
+    return 'repair', x, verdict or _verdict(lay, x, options, timings)
+
+
 def _lifted(gram, lay, H, G, th, lam, options, timings, max_cost):
     """The controller (H, G) with its dips lifted by Fejer bumps (:mod:`.lift`), as a layout x, if
     that costs at most max_cost; else None (also when nothing needs lifting).
 
-    ``th``, ``lam``: lambda_min F of H on the certificate's grid. Rows: the grid angles below
-    eps (1 - _VIOLATION_FRACTION), lifted to eps plus the most F can fall between two grid
-    angles (L2 h^2 / 8, as in :func:`find_dips`), and Theorem 1's samples below eps, lifted to
-    eps. F pinned at eps over a band (second-order M_r) is left as it is: there the certificate
-    decides, and lifting it would cost without need. The bumps sit at the rows' local minima
-    and the samples, with widths m, m/2, m/4, m/8, and a uniform lift.
+    ``th``, ``lam``: lambda_min F of H on the certificate's grid. The bumps sit at the rows'
+    local minima and the violated samples (:func:`_lift_rows`), with widths m, m/2, m/4, m/8,
+    and a uniform lift; they go on the diagonal of H_k within its box bounds.
     """
     t0 = time.perf_counter()
-    k = np.arange(lay.m, dtype=float)
-    slack = 2.0 * np.sum(k ** 2 * np.linalg.norm(H, ord=2, axis=(1, 2))) * (th[1] - th[0]) ** 2 / 8
-    below = np.flatnonzero(lam < options.eps * (1.0 - _VIOLATION_FRACTION))
-    if len(below) > _LIFT_ROWS:           # broad dips: every few angles, and every local minimum
-        minima = local_minima(th, lam)
-        below = np.union1d(below[::-(-len(below) // _LIFT_ROWS)], np.intersect1d(minima, below))
-    samples, lam_samples = _sample_violations(H, options)
-    rows = np.concatenate([th[below], samples])
-    levels = np.concatenate([np.full(len(below), options.eps + slack), np.full(len(samples), options.eps)])
+    rows, levels, lam_rows, centres = _lift_rows(H, th, lam, options)
     out = None
     if len(rows):
-        minima = local_minima(th, lam)
-        minima = minima[lam[minima] < options.eps * (1.0 - _VIOLATION_FRACTION)]
-        centres = th[minima[np.argsort(lam[minima], kind='stable')][:options.max_cuts_per_round]]
-        centres = np.concatenate([centres, samples[:max(0, options.max_cuts_per_round - len(centres))]])
         widths = sorted({n for n in (lay.m, lay.m // 2, lay.m // 4, lay.m // 8) if n >= 2})
         C = fejer_bumps(lay.m, centres, widths)
-        # Delta theta_i = C' alpha at the diagonal entries H_k[i, i] (positions k nc + i of theta_i).
         theta = pack_theta(H, G)
+        # Delta theta_i = C' alpha at the diagonal entries H_k[i, i]: positions k nc + i of theta_i.
         idx = [np.arange(lay.m) * lay.nc + i for i in range(lay.nc)]
         Q = sum(C @ gram.R[np.ix_(j, j)] @ C.T for j in idx) * (2.0 / gram.n)
         f = sum(C @ (gram.R @ theta[i] - gram.b[i])[j] for i, j in enumerate(idx)) * (2.0 / gram.n)
-        # The box bounds hold for the lifted diagonal too (a clipped lift would not lift).
+        # Room for the added coefficients within the box (a clipped lift would not lift).
         diag = np.array([theta[i, j] for i, j in enumerate(idx)])
         lb = np.array([lay.lb[i * lay.p + j] for i, j in enumerate(idx)])
         ub = np.array([lay.ub[i * lay.p + j] for i, j in enumerate(idx)])
-        room = (np.max(lb - diag, axis=0), np.min(ub - diag, axis=0))
-        alpha = lift_weights(np.concatenate([lam[below], lam_samples]), rows, levels, C, Q, f,
-                             coef_bounds=room, tol=options.tol)
+        alpha = lift_weights(lam_rows, rows, levels, C, Q, f, tol=options.tol,
+                             coef_bounds=(np.max(lb - diag, axis=0), np.min(ub - diag, axis=0)))
         if alpha is not None:
-            step = C.T @ alpha
             lifted = theta.copy()
             for i, j in enumerate(idx):
-                lifted[i, j] += step
+                lifted[i, j] += C.T @ alpha
             if gram.cost(lifted) <= max_cost:
                 out = lifted.ravel()
     timings['cuts'] += time.perf_counter() - t0
     return out
+
+
+def _lift_rows(H, th, lam, options):
+    """Rows of the lift QP: (angles, levels, lambda_min F there, bump centres).
+
+    The certificate-grid angles below eps (1 - _VIOLATION_FRACTION), to reach eps plus the most
+    F can fall between two grid angles (so that the certificate, which bounds F between them,
+    can pass), every few of them where there are very many; and Theorem 1's samples below eps,
+    to reach eps. F pinned at about eps over a band (second-order M_r) is left as it is: the
+    certificate decides there, and lifting it would cost without need. Bumps are centred at
+    the local minima below that threshold, the deepest first, then at the samples.
+    """
+    low = options.eps * (1.0 - _VIOLATION_FRACTION)
+    below = np.flatnonzero(lam < low)
+    minima = local_minima(th, lam)
+    minima = minima[lam[minima] < low]
+    if len(below) > _LIFT_ROWS:
+        below = np.union1d(below[::-(-len(below) // _LIFT_ROWS)], minima)
+    samples, lam_samples = _sample_violations(H, options)
+    level = options.eps + _inter_grid_fall(H, th[1] - th[0])
+    cap = options.max_cuts_per_round
+    centres = th[minima[np.argsort(lam[minima], kind='stable')][:cap]]
+    centres = np.concatenate([centres, samples[:max(0, cap - len(centres))]])
+    return (np.concatenate([th[below], samples]),
+            np.concatenate([np.full(len(below), level), np.full(len(samples), options.eps)]),
+            np.concatenate([lam[below], lam_samples]), centres)
+
+
+def _inter_grid_fall(H, h):
+    """How far F can fall within h/2 of a grid angle: L2 h^2 / 8, L2 = 2 sum_k k^2 ||H_k||_2 (a
+    bound on ||F''||, as in the certificate)."""
+    k = np.arange(H.shape[0], dtype=float)
+    return 2.0 * float(np.sum(k ** 2 * np.linalg.norm(H, ord=2, axis=(1, 2)))) * h ** 2 / 8.0
 
 
 def _grid_lam_min(H, n_grid):

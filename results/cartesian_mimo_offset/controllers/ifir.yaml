@@ -374,16 +374,16 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 0.3154
+  seconds: 0.2698
   solver: daqp/dual
   status: certified
   objective: 9.773354456482311
   rounds: 11
   gram_condition: 371010.9406056158
   timings:
-    resample: 0.00315
-    virtual_error: 0.00355
-    gram: 0.06406
-    solve: 0.14239
-    cuts: 0.04188
-    certificate: 0.06038
+    resample: 0.00265
+    virtual_error: 0.00313
+    gram: 0.06141
+    solve: 0.12713
+    cuts: 0.02831
+    certificate: 0.04716

@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0112
+  seconds: 0.0102
   solver: pid_vrft
   objective: 11.575355262282605
   fit_ts: 0.005
   timings:
-    resample: 0.0029
-    virtual_error: 0.00285
-    solve: 0.00549
+    resample: 0.00277
+    virtual_error: 0.00259
+    solve: 0.0048

@@ -512,49 +512,49 @@ passivity:
   bound: 0.49583436205825765
   grid: 65536
 training:
-  seconds: 0.1624
+  seconds: 0.1398
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.0449
+    seconds: 0.04
     solver: daqp/dual
     status: certified
     objective: 8.370606210740917
     rounds: 4
     gram_condition: 2440086.2850384843
     timings:
-      resample: 0.00094
-      virtual_error: 0.00253
-      gram: 0.02652
-      solve: 0.00681
-      cuts: 0.00433
-      certificate: 0.00379
+      resample: 0.00084
+      virtual_error: 0.00216
+      gram: 0.02405
+      solve: 0.00535
+      cuts: 0.00404
+      certificate: 0.00361
   - samples: 9000
-    seconds: 0.0659
+    seconds: 0.056
     solver: daqp/dual
     status: certified
     objective: 0.9279587763431482
     rounds: 8
     gram_condition: 3368892.681939603
     timings:
-      resample: 0.00068
-      virtual_error: 0.00218
-      gram: 0.0269
-      solve: 0.01297
-      cuts: 0.01953
-      certificate: 0.00368
+      resample: 0.00061
+      virtual_error: 0.00185
+      gram: 0.02222
+      solve: 0.01086
+      cuts: 0.0171
+      certificate: 0.00336
   - samples: 9000
-    seconds: 0.0516
+    seconds: 0.0438
     solver: daqp/dual
     status: certified
     objective: 2.596840546456228
     rounds: 8
     gram_condition: 3499306.0481464337
     timings:
-      resample: 0.00063
-      virtual_error: 0.00196
-      gram: 0.02573
-      solve: 0.00928
-      cuts: 0.00923
-      certificate: 0.00474
+      resample: 0.00058
+      virtual_error: 0.00208
+      gram: 0.02217
+      solve: 0.00765
+      cuts: 0.00823
+      certificate: 0.00308

@@ -14,34 +14,34 @@ passivity:
   bound: 169.59379343108293
   grid: 0
 training:
-  seconds: 0.0139
+  seconds: 0.0115
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0045
+    seconds: 0.0039
     solver: pid_vrft
     objective: 9.035833973553109
     fit_ts: 0.005
     timings:
-      resample: 0.00091
-      virtual_error: 0.00236
-      solve: 0.00125
+      resample: 0.00064
+      virtual_error: 0.00213
+      solve: 0.00111
   - samples: 11994
-    seconds: 0.0045
+    seconds: 0.0038
     solver: pid_vrft
     objective: 1.5414671191636486
     fit_ts: 0.005
     timings:
-      resample: 0.0008
-      virtual_error: 0.0023
-      solve: 0.00141
+      resample: 0.00083
+      virtual_error: 0.00193
+      solve: 0.00104
   - samples: 11994
-    seconds: 0.0049
+    seconds: 0.0038
     solver: pid_vrft
     objective: 2.894630670498933
     fit_ts: 0.005
     timings:
-      resample: 0.00104
-      virtual_error: 0.00239
-      solve: 0.00142
+      resample: 0.00076
+      virtual_error: 0.00199
+      solve: 0.00105

@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0063
+  seconds: 0.0054
   solver: pid_vrft
   objective: 0.04728045066576309
   fit_ts: 0.005
   timings:
-    resample: 0.00235
-    virtual_error: 0.00147
-    solve: 0.00246
+    resample: 0.00214
+    virtual_error: 0.00121
+    solve: 0.00206

@@ -138,16 +138,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.2746
+  seconds: 0.1293
   solver: daqp/dual
   status: certified
   objective: 0.02888761410719573
   rounds: 5
   gram_condition: 3762559.341683765
   timings:
-    resample: 0.00291
-    virtual_error: 0.00287
-    gram: 0.03358
-    solve: 0.15251
-    cuts: 0.0732
-    certificate: 0.00957
+    resample: 0.00201
+    virtual_error: 0.00138
+    gram: 0.01824
+    solve: 0.06897
+    cuts: 0.03504
+    certificate: 0.00367

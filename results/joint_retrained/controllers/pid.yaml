@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0144
+  seconds: 0.0051
   solver: pid_vrft
   objective: 0.03630963940091695
   fit_ts: 0.005
   timings:
-    resample: 0.00546
-    virtual_error: 0.00401
-    solve: 0.00495
+    resample: 0.00212
+    virtual_error: 0.00105
+    solve: 0.00192

@@ -139,16 +139,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.6707
+  seconds: 0.6237
   solver: daqp/dual
   status: certified
   objective: 62.26963558052139
   rounds: 4
   gram_condition: 604435090.3685813
   timings:
-    resample: 0.00246
-    virtual_error: 0.00204
-    gram: 0.02541
-    solve: 0.5771
-    cuts: 0.0593
-    certificate: 0.00443
+    resample: 0.002
+    virtual_error: 0.00139
+    gram: 0.0188
+    solve: 0.5531
+    cuts: 0.04427
+    certificate: 0.0041

@@ -71,7 +71,9 @@ _IPM_GAP_TOL = 1e-4            # relative duality gap; measured on cartesian_mim
                                # strictly inside the LMIs, so stopping early never costs passivity)
 _LIFT_ROWS = 8192             # lift QP rows at most (angles below eps on the certificate grid)
 _SWITCH_FRACTION = 0.125       # 'auto': exchange -> interior point once rows > this x variables
-_SWITCH_ROWS = 300             # ... and more than this many rows
+_SWITCH_ROWS = 200             # ... and more than this many rows (measured: cartesian_mimo_mr1,
+                               # certified by the exchange, peaks at 27; the cases the IPM serves
+                               # hold 250-400 after their first round)
 _GAMMA_TOL = 1e-7              # relative: Gamma eigenvalues above -this x max|eig| count as >= 0
 
 
@@ -336,7 +338,6 @@ class _Cuts:
         self.lay, self.options = lay, options
         self.implicit_box = implicit_box
         self.box_seen = set()
-        self.f_angles = []                # every angle an F row was cut at (for a hand-over)
         self.sample_seen = set()          # SISO: a sampled row, once in, is never violated again
         self.n_search = search_intervals(lay.m, options)
         # MIMO cuts are tangent planes of the concave lambda_min: aimed exactly at eps, the next
@@ -408,7 +409,6 @@ class _Cuts:
         lay = self.lay
         if not len(angles):
             return np.zeros((0, lay.nv)), np.zeros(0)
-        self.f_angles.extend(float(a) for a in angles)
         if lay.nc == 1:
             C = np.zeros((len(angles), lay.nv))
             C[:, :lay.m] = 2.0 * np.cos(np.outer(angles, np.arange(lay.m)))
@@ -697,7 +697,7 @@ def _passive(gram, R, options):
         timings['cuts'] += time.perf_counter() - t1
         if engine.n_rows > switch_at:
             switch_at = np.inf                      # once: if the IPM fails, the exchange goes on
-            res = _passive_ipm(gram, R, lay, options, extra_angles=cuts.f_angles)
+            res = _passive_ipm(gram, R, lay, options)
             for k in timings:
                 timings[k] += res.timings[k]
             if res.status == 'certified':
@@ -743,12 +743,12 @@ def _sample_violations(H, options):
     return th[bad], lam[bad]
 
 
-def _passive_ipm(gram, R, lay, options, extra_angles=()):
+def _passive_ipm(gram, R, lay, options):
     """Theorem 1's sampled LMIs solved as exact 3x3 cones by the interior-point method (:mod:`.lmi_ipm`).
 
-    The LMIs start at :func:`lmi_angles` and ``extra_angles`` (the cut angles of an exchange
-    method that handed over; its iterate, the unconstrained fit or close to it, is no better a
-    start than the IPM's own, measured). A solution is taken when it is certified and meets
+    The LMIs start at :func:`lmi_angles` (an exchange method that hands over passes neither its
+    cut angles, which cost per iteration and saved no iterations on three bench data sets (24-28
+    against 23-26), nor its iterate, no better a start than the IPM's own). A solution is taken when it is certified and meets
     Theorem 1's samples (which need not be LMIs here). Otherwise it is lifted (:func:`_lifted`)
     if that costs at most (1 + lift_gap) x the first solve's lower bound; failing that,
     :func:`_repair_lmis` adds LMIs at the dips, failing angles and violated samples, and the
@@ -759,8 +759,6 @@ def _passive_ipm(gram, R, lay, options, extra_angles=()):
     n_search = search_intervals(lay.m, options)
     tol_f = options.eps * _VIOLATION_FRACTION
     angles, grids = lmi_angles(lay.m, options)
-    extra_angles = np.asarray(extra_angles, float)
-    angles = np.concatenate([angles, extra_angles[_new_angles(angles, extra_angles, np.pi / n_search)]])
     op = Theorem1Map(lay.m, lay.nc, angles, np.full(len(angles), options.eps), grids)
     perm = op.perm                                                   # x_layout[perm] = x_op
     # The cost scaled to unit mean curvature: the IPM's starting point and tolerances are then

@@ -33,7 +33,7 @@ cuts for 1809 variables) each DAQP round costs ~1.5 s and 40 rounds 46 s. The th
 so no zig-zag) in a primal-dual interior-point method whose normal matrix Theorem 1's structure
 assembles in O(m^2 nc^4) (:mod:`.lmi_map`): 15-30 iterations of one dense Cholesky each, 1.5-1.9 s
 on that case against 46-62 s for the exchange method. ``auto`` starts with ``dual`` and hands MIMO
-problems over once the working set outgrows max(nv/8, 300) rows.
+problems over once the working set outgrows max(nv/8, 200) rows.
 
 Between its LMIs the interior-point optimum can dip below eps (it pins F at the LMIs and F falls
 between them by up to L2 h^2 / 8). Rather than solve again with LMIs at the dips (each solve

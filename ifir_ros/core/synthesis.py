@@ -31,8 +31,8 @@ When many directions bind (second-order M_r: F pinned at eps over most of [0.5, 
 cuts for 1809 variables) each DAQP round costs ~1.5 s and 40 rounds 46 s. The third method,
 ``ipm``, imposes the sampled LMIs exactly as Hermitian 3x3 cones (no eigenvector linearisation,
 so no zig-zag) in a primal-dual interior-point method whose normal matrix Theorem 1's structure
-assembles in O(m^2 nc^4) (:mod:`.lmi_map`): 15-30 iterations of one dense Cholesky each, 1.5-1.9 s
-on that case against 46-62 s for the exchange method. ``auto`` starts with ``dual`` and hands MIMO
+assembles in O(m^2 nc^4) (:mod:`.lmi_map`): 15-25 iterations of one dense Cholesky each, 1.2-1.6 s
+on that case against 45-62 s for the exchange method. ``auto`` starts with ``dual`` and hands MIMO
 problems over once the working set outgrows max(nv/8, 200) rows.
 
 Between its LMIs the interior-point optimum can dip below eps (it pins F at the LMIs and F falls

@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0102
+  seconds: 0.0106
   solver: pid_vrft
   objective: 11.575355262282605
   fit_ts: 0.005
   timings:
-    resample: 0.00277
-    virtual_error: 0.00259
-    solve: 0.0048
+    resample: 0.00287
+    virtual_error: 0.00274
+    solve: 0.00502

@@ -19,11 +19,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0093
+  seconds: 0.0095
   solver: pid_vrft
   objective: 20.858517491795407
   fit_ts: 0.005
   timings:
-    resample: 0.00295
-    virtual_error: 0.00319
-    solve: 0.00316
+    resample: 0.00294
+    virtual_error: 0.00312
+    solve: 0.00348

@@ -374,16 +374,16 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 0.2698
+  seconds: 0.284
   solver: daqp/dual
   status: certified
   objective: 9.773354456482311
   rounds: 11
   gram_condition: 371010.9406056158
   timings:
-    resample: 0.00265
-    virtual_error: 0.00313
-    gram: 0.06141
-    solve: 0.12713
-    cuts: 0.02831
-    certificate: 0.04716
+    resample: 0.00276
+    virtual_error: 0.00309
+    gram: 0.06927
+    solve: 0.09431
+    cuts: 0.02815
+    certificate: 0.08643

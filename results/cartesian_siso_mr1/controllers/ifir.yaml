@@ -512,7 +512,7 @@ passivity:
   bound: 0.49583436205825765
   grid: 65536
 training:
-  seconds: 0.1398
+  seconds: 0.1446
   samples: 9000
   solver: daqp/dual
   per_axis:
@@ -524,37 +524,37 @@ training:
     rounds: 4
     gram_condition: 2440086.2850384843
     timings:
-      resample: 0.00084
-      virtual_error: 0.00216
-      gram: 0.02405
-      solve: 0.00535
-      cuts: 0.00404
-      certificate: 0.00361
+      resample: 0.0007
+      virtual_error: 0.00236
+      gram: 0.02465
+      solve: 0.00493
+      cuts: 0.00385
+      certificate: 0.00351
   - samples: 9000
-    seconds: 0.056
+    seconds: 0.058
     solver: daqp/dual
     status: certified
     objective: 0.9279587763431482
     rounds: 8
     gram_condition: 3368892.681939603
     timings:
-      resample: 0.00061
-      virtual_error: 0.00185
-      gram: 0.02222
-      solve: 0.01086
-      cuts: 0.0171
-      certificate: 0.00336
+      resample: 0.00083
+      virtual_error: 0.00189
+      gram: 0.02331
+      solve: 0.01053
+      cuts: 0.01809
+      certificate: 0.00334
   - samples: 9000
-    seconds: 0.0438
+    seconds: 0.0466
     solver: daqp/dual
     status: certified
     objective: 2.596840546456228
     rounds: 8
     gram_condition: 3499306.0481464337
     timings:
-      resample: 0.00058
-      virtual_error: 0.00208
-      gram: 0.02217
-      solve: 0.00765
-      cuts: 0.00823
-      certificate: 0.00308
+      resample: 0.00065
+      virtual_error: 0.00188
+      gram: 0.02398
+      solve: 0.0072
+      cuts: 0.00908
+      certificate: 0.00378

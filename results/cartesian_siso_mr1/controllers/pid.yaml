@@ -14,34 +14,34 @@ passivity:
   bound: 169.59379343108293
   grid: 0
 training:
-  seconds: 0.0115
+  seconds: 0.0126
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0039
+    seconds: 0.0042
     solver: pid_vrft
     objective: 9.035833973553109
     fit_ts: 0.005
     timings:
-      resample: 0.00064
-      virtual_error: 0.00213
-      solve: 0.00111
+      resample: 0.00075
+      virtual_error: 0.00222
+      solve: 0.00127
   - samples: 11994
-    seconds: 0.0038
+    seconds: 0.0042
     solver: pid_vrft
     objective: 1.5414671191636486
     fit_ts: 0.005
     timings:
-      resample: 0.00083
-      virtual_error: 0.00193
-      solve: 0.00104
+      resample: 0.00082
+      virtual_error: 0.00214
+      solve: 0.00129
   - samples: 11994
-    seconds: 0.0038
+    seconds: 0.0042
     solver: pid_vrft
     objective: 2.894630670498933
     fit_ts: 0.005
     timings:
-      resample: 0.00076
-      virtual_error: 0.00199
-      solve: 0.00105
+      resample: 0.00086
+      virtual_error: 0.00219
+      solve: 0.00114

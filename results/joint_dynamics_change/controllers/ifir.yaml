@@ -138,16 +138,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0992
+  seconds: 0.0942
   solver: daqp/dual
   status: certified
   objective: 0.02634408601663591
   rounds: 4
   gram_condition: 4117727.399873192
   timings:
-    resample: 0.00198
-    virtual_error: 0.00147
-    gram: 0.01869
-    solve: 0.04109
-    cuts: 0.03237
-    certificate: 0.00359
+    resample: 0.00206
+    virtual_error: 0.00136
+    gram: 0.01856
+    solve: 0.03908
+    cuts: 0.02958
+    certificate: 0.00355

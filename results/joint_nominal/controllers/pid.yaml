@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0054
+  seconds: 0.0057
   solver: pid_vrft
   objective: 0.04728045066576309
   fit_ts: 0.005
   timings:
-    resample: 0.00214
-    virtual_error: 0.00121
-    solve: 0.00206
+    resample: 0.00253
+    virtual_error: 0.00108
+    solve: 0.00207

@@ -138,16 +138,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.1293
+  seconds: 0.1277
   solver: daqp/dual
   status: certified
   objective: 0.02888761410719573
   rounds: 5
   gram_condition: 3762559.341683765
   timings:
-    resample: 0.00201
-    virtual_error: 0.00138
-    gram: 0.01824
-    solve: 0.06897
-    cuts: 0.03504
-    certificate: 0.00367
+    resample: 0.00204
+    virtual_error: 0.0014
+    gram: 0.01919
+    solve: 0.06827
+    cuts: 0.03325
+    certificate: 0.00352

@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0051
+  seconds: 0.0054
   solver: pid_vrft
   objective: 0.03630963940091695
   fit_ts: 0.005
   timings:
-    resample: 0.00212
-    virtual_error: 0.00105
-    solve: 0.00192
+    resample: 0.00216
+    virtual_error: 0.00131
+    solve: 0.00191

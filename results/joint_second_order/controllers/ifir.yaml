@@ -139,16 +139,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.6237
+  seconds: 0.5949
   solver: daqp/dual
   status: certified
   objective: 62.26963558052139
   rounds: 4
   gram_condition: 604435090.3685813
   timings:
-    resample: 0.002
-    virtual_error: 0.00139
-    gram: 0.0188
-    solve: 0.5531
-    cuts: 0.04427
-    certificate: 0.0041
+    resample: 0.00214
+    virtual_error: 0.00145
+    gram: 0.01926
+    solve: 0.52538
+    cuts: 0.04293
+    certificate: 0.00378

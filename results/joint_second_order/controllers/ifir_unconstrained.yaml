@@ -139,15 +139,15 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0297
+  seconds: 0.0302
   solver: cholesky
   status: unconstrained
   objective: 0.012730951308267655
   rounds: 1
   gram_condition: 604435090.3685813
   timings:
-    resample: 0.002
-    virtual_error: 0.00139
-    gram: 0.0188
-    solve: 0.0042
-    certificate: 0.00335
+    resample: 0.00214
+    virtual_error: 0.00145
+    gram: 0.01926
+    solve: 0.00428
+    certificate: 0.00311

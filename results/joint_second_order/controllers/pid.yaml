@@ -16,11 +16,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.006
+  seconds: 0.0061
   solver: pid_vrft
   objective: 0.08057118481822816
   fit_ts: 0.005
   timings:
-    resample: 0.00226
-    virtual_error: 0.00132
-    solve: 0.00245
+    resample: 0.00246
+    virtual_error: 0.00134
+    solve: 0.00231

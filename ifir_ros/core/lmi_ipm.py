@@ -10,10 +10,13 @@ Problem::
 Method (as CVXOPT's ``coneqp``, Vandenberghe 2010): infeasible primal-dual path following with
 Nesterov-Todd scaling, Mehrotra predictor-corrector, one step length for primal and dual, and the
 normal equations ``K = P + A*(W^-1 . W^-1) A + diag(z / s)`` solved by Cholesky (the few equality
-rows by a Schur complement). The start is centred (Z = mu0 S^-1) at the cost's minimiser with S
-shifted into the cones: on the Cartesian problems it took 20 iterations where CVXOPT's start took 26. The LMI operator ``A`` is supplied by the caller with ``apply``, ``adjoint``
-and ``schur``, so a structured problem (Theorem 1's trigonometric LMIs, :mod:`.lmi_map`) forms
-K from FFT-like sums instead of n_blocks dense rank updates.
+rows by a Schur complement). The start is centred (Z = mu0 S^-1) at the cost's minimiser (or a
+given x0), each block of S raised into its cone (:func:`_shifted`): on the Cartesian problems a
+global shift took 20 iterations where CVXOPT's start took 26, and the block-wise one 17-20 where
+the global shift took 16-26 (three bench data sets and cartesian_mimo_mr2). The LMI operator
+``A`` is supplied by the caller with ``apply``, ``adjoint`` and ``schur``, so a structured
+problem (Theorem 1's trigonometric LMIs, :mod:`.lmi_map`) forms K from FFT-like sums instead of
+n_blocks dense rank updates.
 
 Operator protocol (``lmi``): ``n_blocks``, ``size``; ``apply(x) -> (nb, n, n)`` complex Hermitian;
 ``adjoint(Z) -> (nv,)`` with ``<Z, A(x)> = x' adjoint(Z)`` (``<X, Y> = Re tr(XY)``);

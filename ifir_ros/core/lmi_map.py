@@ -21,8 +21,6 @@ import scipy.fft
 
 __all__ = ['Theorem1Map']
 
-_FFT_WORKERS = 2        # scipy.fft threads over the columns (measured: 1.7 -> 1.2 ms on 90 x 4096)
-
 
 class Theorem1Map:
     """The operator of the module docstring (protocol of :func:`.lmi_ipm.solve_lmi_qp`).
@@ -85,7 +83,7 @@ class Theorem1Map:
                 self._buffers[key] = np.zeros((X.shape[1], 2 * L), complex)
             Y = self._buffers[key]
             Y[:, q] = X[rows].T
-            out += scipy.fft.fft(Y, axis=1, workers=_FFT_WORKERS)[:, self._d % (2 * L)].T
+            out += scipy.fft.fft(Y, axis=1)[:, self._d % (2 * L)].T
         return out
 
     @property
@@ -129,7 +127,7 @@ class Theorem1Map:
         return out
 
     def schur(self, T, base=None):
-        """(nv, nv) matrix of x -> adjoint(T A(x) T), blocks T Hermitian, plus ``base``: its LOWER TRIANGLE.
+        """(nv, nv) matrix of x -> adjoint(T A(x) T) + base, blocks T Hermitian: its LOWER TRIANGLE.
 
         The matrix is symmetric and the interior-point method's Cholesky reads the lower triangle
         only, so the upper one is not written; the storage is reused from call to call (a fresh

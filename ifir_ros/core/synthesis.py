@@ -614,7 +614,6 @@ class _DualEngine:
         self._append(C, d)
 
     def solve(self):
-        nv = self.lay.nv
         up = np.where(self.free, self.d, np.inf)
         qp = QP(self.eye, -self.y0, np.ascontiguousarray(self.Z.T), self.d, up)
         res = solve_qp(qp, self.options.solver, warm_start=self.prev, tol=self.options.tol,
@@ -746,13 +745,13 @@ def _sample_violations(H, options):
 def _passive_ipm(gram, R, lay, options):
     """Theorem 1's sampled LMIs solved as exact 3x3 cones by the interior-point method (:mod:`.lmi_ipm`).
 
-    The LMIs start at :func:`lmi_angles` (an exchange method that hands over passes neither its
-    cut angles, which cost per iteration and saved no iterations on three bench data sets (24-28
-    against 23-26), nor its iterate, no better a start than the IPM's own). A solution is taken when it is certified and meets
-    Theorem 1's samples (which need not be LMIs here). Otherwise it is lifted (:func:`_lifted`)
-    if that costs at most (1 + lift_gap) x the first solve's lower bound; failing that,
-    :func:`_repair_lmis` adds LMIs at the dips, failing angles and violated samples, and the
-    problem is solved again (a new round).
+    The LMIs start at :func:`lmi_angles`. An exchange method that hands over passes neither its
+    cut angles (they cost per iteration and saved none on three bench data sets: 24-28 iterations
+    against 23-26) nor its iterate (no better a start than the IPM's own). A solution is taken
+    when it is certified and meets Theorem 1's samples (which need not be LMIs here). Otherwise
+    it is lifted (:func:`_lifted`) if that costs at most (1 + lift_gap) x the first solve's lower
+    bound; failing that, :func:`_repair_lmis` adds LMIs at the dips, failing angles and violated
+    samples, and the problem is solved again (a new round).
     """
     timings = {'solve': 0.0, 'cuts': 0.0, 'certificate': 0.0}
     t0 = time.perf_counter()

@@ -50,7 +50,8 @@ import numpy as np
 import scipy.linalg as sla
 
 from .errors import InputError
-from .passivity import certify, certify_detail, direct_hermitian, fir_hermitian, local_minima, _lam_min
+from .passivity import (certify, certify_detail, direct_hermitian, fir_hermitian, local_minima,
+                        min_eig_grid, _lam_min)
 from .lift import fejer_bumps, lift_weights
 from .lmi_ipm import solve_lmi_qp
 from .lmi_map import Theorem1Map
@@ -842,7 +843,7 @@ def _examine(gram, lay, x, options, timings, max_cost):
     """
     t0 = time.perf_counter()
     H, G = _finalise(lay, x)
-    th, lam = _grid_lam_min(H, options.certificate_grid)
+    th, lam = min_eig_grid(H, options.certificate_grid)
     timings['cuts'] += time.perf_counter() - t0
     verdict = None
     if lam.min() >= 0.0:                     # below 0 on the grid the certificate fails for sure
@@ -924,12 +925,6 @@ def _inter_grid_fall(H, h):
     bound on ||F''||, as in the certificate)."""
     k = np.arange(H.shape[0], dtype=float)
     return 2.0 * float(np.sum(k ** 2 * np.linalg.norm(H, ord=2, axis=(1, 2)))) * h ** 2 / 8.0
-
-
-def _grid_lam_min(H, n_grid):
-    """Angles pi q / n_grid and lambda_min F there (the certificate's grid, without its bound)."""
-    th, F = fir_hermitian(H, n_grid)
-    return th, _lam_min(F)
 
 
 def _certified(lay, x, options, timings):

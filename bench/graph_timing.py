@@ -4,8 +4,9 @@ Realtime run (``--duration`` s, default 60), all timing taken by the bridge on i
 clock and reported per ~1 s diagnostics window: tick period error |T - 1 ms|, controller command
 inter-arrival error |T - 5 ms| (the controller's jitter as the robot sees it), state publish ->
 command arrival latency (controller compute plus both transports); the controller's own rate and
-tick jitter; messages lost (joint-state stamps missing at this third subscriber; commands the
-controller published minus those the bridge received). Lockstep run (``--lockstep-duration`` s):
+tick jitter; messages lost (joint states the bridge published between two of its diagnostics
+messages that this third subscriber did not receive; commands the controller published minus
+those the bridge received). Lockstep run (``--lockstep-duration`` s):
 real-time factor from the bridge's simulated time over wall time.
 Targets (issue): bridge p99 period error <= 0.5 ms, controller p99 jitter <= 1 ms, latency p99
 <= 1 ms, zero lost, lockstep >= 3x real time.
@@ -37,6 +38,29 @@ def steal_seconds():
     return int(fields[8]) / os.sysconf('SC_CLK_TCK')
 
 
+def stamp_ns(stamp):
+    """A ``builtin_interfaces/Time`` as integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def states_lost(state_ns, hist):
+    """(states lost, states published): joint states the bridge published between the first and
+    the last diagnostics message of ``hist`` that this subscriber never received.
+
+    The bridge stamps each diagnostics message on its state clock right after the state of the
+    same tick, so exactly ``ticks + 1`` states carry a stamp at or before it (the first state is
+    published before the first tick; no ``~/reset`` may fall inside ``hist``). Between two such
+    markers it published the difference of their ``ticks``, and those states are told apart by
+    their stamps, whatever the clock: counting stamps, not inferring ticks from them, because
+    realtime stamps are wall time with jitter, where two states can fall in one millisecond.
+    """
+    (_, first, d0), (_, last, d1) = hist[0], hist[-1]
+    published = int(last['ticks']) - int(first['ticks'])
+    stamps = np.unique(np.asarray(state_ns, dtype=np.int64))  # lockstep re-sends count once
+    received = int(np.count_nonzero((stamps > d0) & (stamps <= d1)))
+    return published - received, published
+
+
 def _params(tmp, time_mode, priority=0):
     ctrl = tmp / 'pi.yaml'
     save_controller(ctrl, ControllerSpec(kind='ifir', ts=0.005, nc=1, order=1, H=np.array([[[0.5]]]),
@@ -64,7 +88,8 @@ class Listener:
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        self.state_t, self.state_k, self.cmd_t, self.diag = [], [], [], {}
+        self.state_t, self.state_ns, self.cmd_t, self.diag = [], [], [], {}
+        # Per bridge diagnostics message: (arrival time, values, header stamp [ns]).
         self.diag_hist = {'bridge': []}
         if states:
             self.node.create_subscription(JointState, 'franka/joint_states', self._state, qos)
@@ -79,7 +104,7 @@ class Listener:
 
     def _state(self, msg):
         self.state_t.append(time.monotonic())
-        self.state_k.append(round((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9) * 1000))
+        self.state_ns.append(stamp_ns(msg.header.stamp))
 
     def _cmd(self, msg):
         self.cmd_t.append(time.monotonic())
@@ -89,7 +114,8 @@ class Listener:
             values = {kv.key: kv.value for kv in status.values}
             self.diag[status.name] = values
             if status.name == 'bridge':
-                self.diag_hist['bridge'].append((time.monotonic(), values))
+                self.diag_hist['bridge'].append((time.monotonic(), values,
+                                                 stamp_ns(msg.header.stamp)))
 
     def spin_for(self, seconds):
         end = time.monotonic() + seconds
@@ -115,7 +141,7 @@ def _pct(x, q):
 
 def _windows(hist, key):
     """Per-window figures of the bridge diagnostics inside the measurement."""
-    return np.array([float(v[key]) for _, v in hist if key in v])
+    return np.array([float(v[key]) for _, v, _ in hist if key in v])
 
 
 def realtime_run(duration, tmp, domain, priority=0):
@@ -127,10 +153,8 @@ def realtime_run(duration, tmp, domain, priority=0):
         while len(lis.cmd_t) < 400 and time.monotonic() < end:  # warm-up: 2 s of commands
             lis.spin_for(0.1)
         first = len(lis.diag_hist['bridge'])
-        n_state0 = len(lis.state_k)
         lis.spin_for(duration)
         hist = lis.diag_hist['bridge'][first + 1:]  # windows entirely inside the measurement
-        sk = np.array(lis.state_k[n_state0:])
         ctrl_diag = dict(lis.diag.get('controller', {}))
         graph.stop_node('controller')
         lis.spin_for(2.5)  # the bridge reports its command count once more
@@ -143,7 +167,7 @@ def realtime_run(duration, tmp, domain, priority=0):
         return
     text = (tmp / 'controller.log').read_text()
     published = int(re.search(r'controller stopped: (\d+) commands published', text).group(1))
-    gaps = int((sk.max() - sk.min() + 1) - np.unique(sk).size) if sk.size else -1
+    lost, sent = states_lost(lis.state_ns, hist)
     ms = lambda x: 1e3 * x  # noqa: E731
 
     def line(label, key, target):
@@ -157,7 +181,7 @@ def realtime_run(duration, tmp, domain, priority=0):
     print(line('state publish -> command arrival', 'latency', 1))
     print(f"  controller's own: rate {float(ctrl_diag.get('rate_hz', 'nan')):.2f} Hz, tick jitter p99 "
           f"{ms(float(ctrl_diag.get('jitter_p99', 'nan'))):.3f} ms (last 1000 ticks)")
-    print(f"  lost: {gaps} joint states missing at a third subscriber; commands published {published}, "
+    print(f"  lost: {lost} of {sent} joint states at a third subscriber; commands published {published}, "
           f"received by the bridge {bridge_diag.get('commands')} (lost "
           f"{published - int(bridge_diag.get('commands', 0))}); dropped {bridge_diag.get('dropped')}")
 
@@ -177,7 +201,7 @@ def lockstep_run(duration, tmp, domain):
     finally:
         graph.stop()
         lis.close()
-    (w0, d0), (w1, d1) = hist[0], hist[-1]
+    (w0, d0, _), (w1, d1, _) = hist[0], hist[-1]
     rtf = (float(d1['sim_time']) - float(d0['sim_time'])) / (w1 - w0)
     print(f'lockstep run: {w1 - w0:.1f} s wall, {float(d1["sim_time"]) - float(d0["sim_time"]):.1f} s '
           f'simulated: real-time factor {rtf:.2f} (target >= 3)')

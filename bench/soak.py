@@ -2,8 +2,8 @@
 
 Runs the realtime graph for ``--duration`` s (default 600) with the joint-7 velocity reference
 changing every ``--hold`` s (back and forth at random speeds up to 0.5 rad/s, re-sent at 20 Hz). Figures: aborts seen on
-``franka/error``; lost messages (joint-state stamps missing at this third subscriber, which runs
-one SCHED_FIFO level below the nodes with ``--priority``, commands the
+``franka/error``; lost messages (joint states the bridge published during the run that this third
+subscriber, one SCHED_FIFO level below the nodes with ``--priority``, did not receive; commands the
 controller published minus those the bridge received, dropped commands); resident memory of both
 node processes after warm-up and at the end (growth target < 10 %); the graph benchmark's timing
 figures per ~1 s window (bench/graph_timing.py targets: bridge p99 period error <= 0.5 ms,
@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from graph_timing import Listener, _params, _windows, start_graph, steal_seconds  # noqa: E402
+from graph_timing import (Listener, _params, _windows, start_graph, states_lost,  # noqa: E402
+                          steal_seconds)
 
 from ifir_ros.supervisor import fresh_domain_id  # noqa: E402
 
@@ -150,17 +151,16 @@ def soak(duration, hold, priority, tmp, domain, swaps=6):
         pids = {name: proc.pid for name, proc in graph.procs.items()}
         mem0 = {name: rss_kib(pid) for name, pid in pids.items()}
         first = len(lis.diag_hist['bridge'])
-        n_state0 = len(lis.state_k)
         steal0 = steal_seconds()
         drv.drive(duration, hold, rng, on_change=on_change)
         stolen = steal_seconds() - steal0
         mem1 = {name: rss_kib(pid) for name, pid in pids.items()}
         hist = lis.diag_hist['bridge'][first + 1:]
-        sk = np.array(lis.state_k[n_state0:])
         ctrl_diag = dict(lis.diag.get('controller', {}))
         graph.stop_node('controller')
         lis.spin_for(2.5)  # the bridge reports its command count once more
         bridge_diag = dict(lis.diag.get('bridge', {}))
+        states = states_lost(lis.state_ns, hist)
         # The controller's stop is a communication loss for the bridge; only earlier errors count.
         errors = [e for e in drv.errors if e]
         probe = probe_roll(drv, graph, tmp)
@@ -170,7 +170,7 @@ def soak(duration, hold, priority, tmp, domain, swaps=6):
     text = (tmp / 'controller.log').read_text()
     published = int(re.search(r'controller stopped: (\d+) commands published', text).group(1))
     swapped = text.count('hot-swapped to a new ifir controller')
-    passed = report(duration, changes[0], hist, sk, ctrl_diag, bridge_diag, errors, published, mem0,
+    passed = report(duration, changes[0], hist, states, ctrl_diag, bridge_diag, errors, published, mem0,
                     mem1)
     aborts, samples, lost = probe
     cpus = os.cpu_count() or 1
@@ -185,7 +185,7 @@ def soak(duration, hold, priority, tmp, domain, swaps=6):
     return passed and all(extra.values())
 
 
-def report(duration, changes, hist, sk, ctrl_diag, bridge_diag, errors, published, mem0, mem1):
+def report(duration, changes, hist, states, ctrl_diag, bridge_diag, errors, published, mem0, mem1):
     """Print the figures; return True when every target is met."""
     ok = {}
     print(f'soak: {duration:g} s realtime, {changes} reference changes, {len(hist)} one-second '
@@ -195,14 +195,14 @@ def report(duration, changes, hist, sk, ctrl_diag, bridge_diag, errors, publishe
     ok['no abort'] = not aborts and bridge_diag.get('error') in ('None', None,
                                                                  'communication_constraints_violation')
     print(f'  aborts during the run: {aborts or "none"}')
-    gaps = int((sk.max() - sk.min() + 1) - np.unique(sk).size) if sk.size else -1
+    gaps, sent = states
     received = int(bridge_diag.get('commands', 0))
     # The bridge reports one key per drop reason (``dropped.<reason>``).
     dropped = {k: v for k, v in bridge_diag.items() if k.startswith('dropped.')}
     ok['no lost messages'] = (gaps == 0 and published == received
                               and dropped.get('dropped.wrong_length') == '0'
                               and dropped.get('dropped.non_finite') == '0')
-    print(f'  lost: {gaps} joint states missing at a third subscriber ({sk.size} received); commands '
+    print(f'  lost: {gaps} of {sent} joint states at a third subscriber; commands '
           f'published {published}, received by the bridge {received} (lost {published - received});'
           f' dropped {dropped}')
     growth = []

@@ -142,7 +142,7 @@ class Bench:
         gap_ctrl = max((float(d['command_gap_max']) for d in ctrl), default=float('nan'))
         jit = [float(d['command_jitter_max']) for d in bridge if 'command_jitter_max' in d]
         ticks = [k for k in self.rec.states if tick0 <= k]
-        missed = (max(ticks) - min(ticks) + 1 - len(ticks)) if ticks else 0
+        missed = self.rec.states_missed(tick0)
         after = [abs(self.rec.states[k][1][6]) for k in ticks if k > tick_after]
         over = sum(float(d['command_gap_max']) > TIMEOUT for d in ctrl)
         return dict(fault=name, gap_controller_ms=1e3 * gap_ctrl,

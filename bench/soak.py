@@ -157,12 +157,13 @@ def soak(duration, hold, priority, tmp, domain, swaps=6):
         mem1 = {name: rss_kib(pid) for name, pid in pids.items()}
         hist = lis.diag_hist['bridge'][first + 1:]
         ctrl_diag = dict(lis.diag.get('controller', {}))
+        # Aborts of the run: those seen before the controller's stop, which is itself a
+        # communication loss for the bridge.
+        errors = [e for e in drv.errors if e]
         graph.stop_node('controller')
         lis.spin_for(2.5)  # the bridge reports its command count once more
         bridge_diag = dict(lis.diag.get('bridge', {}))
         states = states_lost(lis.state_ns, hist)
-        # The controller's stop is a communication loss for the bridge; only earlier errors count.
-        errors = [e for e in drv.errors if e]
         probe = probe_roll(drv, graph, tmp)
     finally:
         graph.stop()
@@ -185,15 +186,12 @@ def soak(duration, hold, priority, tmp, domain, swaps=6):
     return passed and all(extra.values())
 
 
-def report(duration, changes, hist, states, ctrl_diag, bridge_diag, errors, published, mem0, mem1):
+def report(duration, changes, hist, states, ctrl_diag, bridge_diag, aborts, published, mem0, mem1):
     """Print the figures; return True when every target is met."""
     ok = {}
     print(f'soak: {duration:g} s realtime, {changes} reference changes, {len(hist)} one-second '
           'windows')
-    # The last communication loss comes from stopping the controller after the measurement.
-    aborts = errors[:-1] if errors and errors[-1] == 'communication_constraints_violation' else errors
-    ok['no abort'] = not aborts and bridge_diag.get('error') in ('None', None,
-                                                                 'communication_constraints_violation')
+    ok['no abort'] = not aborts
     print(f'  aborts during the run: {aborts or "none"}')
     gaps, sent = states
     received = int(bridge_diag.get('commands', 0))

@@ -129,6 +129,9 @@ class Recorder:
         from rclpy.qos import QoSProfile
         self.graph = graph
         self.states = {}
+        # (stamp key, the bridge publisher's sequence number) per state received: realtime stamps
+        # are wall time, so two states can share a key, but never a sequence number.
+        self.state_seq = []
         self._received = 0.0  # monotonic time of the newest state's arrival
         self.commands = []
         self.sent = []  # wall time [s] each command was published (its DDS source timestamp)
@@ -160,6 +163,8 @@ class Recorder:
     def _state(self, msg, info=None):
         t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         self._received = time.monotonic()
+        if info is not None:
+            self.state_seq.append((round(t * 1000), info['publication_sequence_number']))
         self.states[round(t * 1000)] = (np.array(msg.position), np.array(msg.velocity),
                                         np.array(msg.effort), self._received)
 
@@ -188,6 +193,12 @@ class Recorder:
             return self.graph.spin_until(lambda: self.last_tick() >= round(until * 1000), timeout)
         return self.graph.spin_until(
             lambda: self.states and time.monotonic() - self._received > quiet, timeout)
+
+    def states_missed(self, since):
+        """States of one bridge publisher, stamped from key ``since`` on, that never arrived: the
+        holes in their publication sequence numbers."""
+        seqs = {n for k, n in self.state_seq if k >= since}
+        return max(seqs) - min(seqs) + 1 - len(seqs) if seqs else 0
 
     def last_tick(self):
         return max(self.states) if self.states else -1

@@ -131,3 +131,30 @@ def test_a_loop_that_fails_is_still_reported_after_a_stop():
                          text=True, timeout=60, env=graph_env(fresh_domain_id()))
     out = run.stdout + run.stderr
     assert run.returncode != 0 and 'the loop failed' in out, out
+
+
+_GC_PROBE = """
+import gc
+from rclpy.node import Node
+from ifir_ros.nodes.common import request_stop, run_node
+
+def spin(node, executor):
+    print('frozen', gc.get_freeze_count(), 'enabled', gc.isenabled(), flush=True)
+    request_stop()
+
+run_node(lambda: Node('gc_probe'), spin=spin)
+"""
+
+
+def test_run_node_freezes_the_start_up_objects_before_the_loop():
+    """A full collection walks every tracked object (~27 ms for a bridge's ~100,000 start-up
+    ones, over the 20 ms communication timeout); run_node freezes what start-up left, and the
+    collector stays on for what the loop allocates (disabling it would leak reference cycles)."""
+    run = subprocess.run([sys.executable, '-c', _GC_PROBE], capture_output=True, text=True,
+                         timeout=60, env=graph_env(fresh_domain_id()))
+    out = run.stdout + run.stderr
+    assert run.returncode == 0, out
+    words = out.split()
+    frozen, enabled = int(words[words.index('frozen') + 1]), words[words.index('enabled') + 1]
+    assert frozen > 20000, out        # rclpy, its messages and the node: tens of thousands
+    assert enabled == 'True', out

@@ -10,6 +10,7 @@
   False); the loop's own thread then removes the node from its executor, destroys the node and
   shuts rclpy down.
 """
+import gc
 import math
 import os
 import signal
@@ -318,6 +319,7 @@ def run_node(factory, args=None, spin=None):
         node = factory()
         executor = make_executor()
         executor.add_node(node)
+        freeze_startup_objects()
         (spin or _spin_until_stopped)(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -338,6 +340,20 @@ def run_node(factory, args=None, spin=None):
         rclpy.try_shutdown()
     if code:
         sys.exit(code)
+
+
+def freeze_startup_objects():
+    """Put every object alive after start-up beyond the cyclic garbage collector's reach.
+
+    A full (generation-2) collection walks every tracked object: about 27 ms for the ~100,000
+    that rclpy, MuJoCo, NumPy and SciPy leave after start-up, longer than the robot's 20 ms
+    communication timeout. The interpreter runs one whenever enough objects have survived, at an
+    instant the loop does not choose, and holds the GIL meanwhile. Frozen, the start-up objects
+    are never walked again; what the loop allocates later is still collected, in a fraction of a
+    millisecond.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 def _spin_until_stopped(node, executor):

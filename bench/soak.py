@@ -56,9 +56,28 @@ class Driver:
         self.JointState = JointState
         self.pub = self.lis.node.create_publisher(JointState, 'reference/joint_velocity',
                                                   REFERENCE_QOS)
-        self.errors = []
-        self.lis.node.create_subscription(String, 'franka/error',
-                                          lambda m: self.errors.append(m.data), LATCHED_QOS)
+        self.errors, self.error_t = [], []
+        self.lis.node.create_subscription(String, 'franka/error', self._error, LATCHED_QOS)
+        self.steal = []   # (monotonic time, hypervisor steal so far [cpu-s]) every turn of drive
+
+    def _error(self, msg):
+        self.errors.append(msg.data)
+        self.error_t.append(time.monotonic())
+
+    def steal_before(self, t, window=1.0):
+        """CPU time the hypervisor stole in the ``window`` s before monotonic time ``t``."""
+        inside = [s for ts, s in self.steal if t - window <= ts <= t]
+        return inside[-1] - inside[0] if len(inside) > 1 else float('nan')
+
+    def worst_steal(self, window=1.0):
+        """(most stolen in any ``window`` s of the drive [cpu-s], its end time)."""
+        best = (0.0, float('nan'))
+        j = 0
+        for ts, s in self.steal:
+            while self.steal[j][0] < ts - window:
+                j += 1
+            best = max(best, (s - self.steal[j][1], ts))
+        return best
 
     def drive(self, seconds, hold, rng, on_change=None):
         """Publish the reference for ``seconds``, a new value every ``hold`` s.
@@ -76,6 +95,7 @@ class Driver:
                 if on_change:
                     on_change()
             self.pub.publish(self.JointState(name=['fr3_joint7'], velocity=[value]))
+            self.steal.append((time.monotonic(), steal_seconds()))
             self.lis.spin_for(0.05)
 
 
@@ -154,12 +174,13 @@ def soak(duration, hold, priority, tmp, domain, swaps=6):
         steal0 = steal_seconds()
         drv.drive(duration, hold, rng, on_change=on_change)
         stolen = steal_seconds() - steal0
+        worst = drv.worst_steal()
         mem1 = {name: rss_kib(pid) for name, pid in pids.items()}
         hist = lis.diag_hist['bridge'][first + 1:]
         ctrl_diag = dict(lis.diag.get('controller', {}))
         # Aborts of the run: those seen before the controller's stop, which is itself a
         # communication loss for the bridge.
-        errors = [e for e in drv.errors if e]
+        errors = [(e, drv.steal_before(t)) for e, t in zip(drv.errors, drv.error_t) if e]
         graph.stop_node('controller')
         lis.spin_for(2.5)  # the bridge reports its command count once more
         bridge_diag = dict(lis.diag.get('bridge', {}))
@@ -176,7 +197,8 @@ def soak(duration, hold, priority, tmp, domain, swaps=6):
     aborts, samples, lost = probe
     cpus = os.cpu_count() or 1
     print(f'  hypervisor steal during the run: {stolen:.1f} cpu-s of {cpus * duration:.0f} '
-          f'({100 * stolen / (cpus * duration):.1f} %; stalls no priority inside the VM prevents)')
+          f'({100 * stolen / (cpus * duration):.1f} %; stalls no priority inside the VM prevents); '
+          f'most in one second: {1e3 * worst[0]:.0f} ms')
     print(f'  hot swaps: {swapped} of {sent[0]} sent swapped in')
     print(f'  probe roll (5 s, five 1 s rolls): aborts {aborts or "none"}, {samples} samples, '
           f'{lost} lost')
@@ -192,7 +214,9 @@ def report(duration, changes, hist, states, ctrl_diag, bridge_diag, aborts, publ
     print(f'soak: {duration:g} s realtime, {changes} reference changes, {len(hist)} one-second '
           'windows')
     ok['no abort'] = not aborts
-    print(f'  aborts during the run: {aborts or "none"}')
+    print('  aborts during the run: ' + (', '.join(
+        f'{e} ({1e3 * s:.0f} ms of CPU stolen by the hypervisor in the second before)'
+        for e, s in aborts) or 'none'))
     gaps, sent = states
     received = int(bridge_diag.get('commands', 0))
     # The bridge reports one key per drop reason (``dropped.<reason>``).

@@ -6,8 +6,10 @@ a loaded 2-core machine: the CPU time the control thread spends in one callback 
 our own making costs, whatever else the machine runs), commands flowing while a load runs, the
 torque while braked, and the peak velocity after recovery.
 """
+import os
 import signal
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -439,3 +441,35 @@ def test_probe_abort_marks_the_record_invalid_and_the_trainer_refuses_it(tmp_pat
     data = load_probe_data(out / 'probe.npz')
     assert 'communication_constraints_violation' in data.meta['invalid']
     assert not answer.success and 'meta.invalid' in answer.message, answer.message
+
+
+_HELPER_SCHEDULING = """
+import os, sys, threading
+from ifir_ros.runtime.record_writer import normal_scheduling
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+except PermissionError:
+    print('no SCHED_FIFO here'); sys.exit(0)
+release = threading.Event()
+thread = threading.Thread(target=release.wait)       # started under the inherited SCHED_FIFO
+thread.start()
+normal_scheduling(7)
+for tid in map(int, os.listdir('/proc/self/task')):
+    print(tid, os.sched_getscheduler(tid), os.getpriority(os.PRIO_PROCESS, tid))
+release.set()
+"""
+
+
+def test_a_helper_process_leaves_sched_fifo_on_every_thread():
+    """The loader and writer processes start under the node's SCHED_FIFO, some threads already
+    running: each must drop to normal scheduling at the helper's niceness, not the main thread
+    alone, or a thread of theirs competes with the control loops."""
+    run = subprocess.run([sys.executable, '-c', _HELPER_SCHEDULING], capture_output=True,
+                         text=True, timeout=30)
+    assert run.returncode == 0, run.stderr
+    if 'no SCHED_FIFO' in run.stdout:
+        pytest.skip('the OS refuses SCHED_FIFO here')
+    rows = [tuple(map(int, line.split())) for line in run.stdout.splitlines()]
+    assert len(rows) >= 2, run.stdout
+    for tid, policy, nice in rows:
+        assert (policy, nice) == (os.SCHED_OTHER, 7), rows

@@ -49,15 +49,25 @@ def die_with_parent(sig=signal.SIGTERM):
 
 def normal_scheduling(niceness=0):
     """Leave SCHED_FIFO (inherited from a realtime node) for normal scheduling at ``niceness``:
-    a helper process must never compete with the control loops it serves."""
+    a helper process must never compete with the control loops it serves.
+
+    Every thread of the process: on Linux the policy and the niceness belong to a thread, and a
+    spawned child already runs threads of its own (started while its start-up imports ran) that
+    inherited the node's SCHED_FIFO. Threads started later inherit from these.
+    """
     try:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (OSError, AttributeError):
-        pass
-    try:
-        os.nice(niceness)
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
     except OSError:
-        pass
+        tids = [0]
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except (OSError, AttributeError):
+            pass
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, niceness)
+        except (OSError, AttributeError):
+            pass
 
 
 def _serve(out_dir, npz_path, items, done, written):

@@ -25,7 +25,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q test
 
 bench: $(STAMP)
-	for b in bench/*.py; do case $$b in *soak*) continue;; esac; echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	for b in bench/*.py; do case $$b in *soak*|*sensitivity*) continue;; esac; echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 # The defaults, then the same experiments on the ideal plant and with the paper's probe design
 # (results/variants/), which results/README.md shows beside the defaults' table.

@@ -4,7 +4,8 @@ tests and the graph benchmarks all use it).
 
 Each node runs as ``python -m ifir_ros.nodes.<name> --ros-args --params-file FILE -r __node:=<name>``
 in the environment of `graph_env` (localhost-only discovery by default), in its own session so a
-Ctrl-C at the terminal reaches the supervisor, which forwards it. Stopping sends SIGINT (the nodes
+Ctrl-C at the terminal reaches the supervisor, which forwards it, and under normal scheduling
+whatever the supervisor's own (a node raises itself to its ``realtime_priority``). Stopping sends SIGINT (the nodes
 shut down cleanly) and SIGKILLs what is still running after the grace period.
 """
 import itertools
@@ -21,6 +22,20 @@ __all__ = ['NODES', 'STOP_GRACE', 'graph_env', 'fresh_domain_id', 'node_command'
 NODES = ('bridge', 'controller', 'probe', 'trainer')
 STOP_GRACE = 5.0   # [s] between SIGINT and SIGKILL
 _DOMAINS = itertools.count()
+
+
+def _normal_scheduling():
+    """In the forked child, before the node's interpreter starts: leave a SCHED_FIFO the
+    supervisor runs under (a benchmark's listener does).
+
+    Inherited, it made the nodes' start-up (imports, model compilation) and the helper processes
+    they spawn run as realtime work, enough of it to trip the kernel's RT throttling (95 % of each
+    second), which then stalled the nodes' own loops for tens of milliseconds.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
 
 
 def graph_env(domain_id=None, base=None):
@@ -114,7 +129,7 @@ class Supervisor:
             out = self._files[name] = open(self.log_path(name), 'w')
         self.procs[name] = subprocess.Popen(node_command(name, self.params_file), env=self.env,
                                             stdout=out, stderr=subprocess.STDOUT if out else None,
-                                            start_new_session=True)
+                                            start_new_session=True, preexec_fn=_normal_scheduling)
         self.log(f'[ifir_launch] started {name} (pid {self.procs[name].pid})')
         return self.procs[name]
 

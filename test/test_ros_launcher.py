@@ -69,3 +69,30 @@ def test_launcher_stops_the_graph_when_a_node_dies(tmp_path):
     assert proc.returncode == 1
     assert 'controller died with exit code 2' in out
     assert 'refusing parameter rate_hz' in out
+
+
+_FIFO_SUPERVISOR = """
+import os, sys
+import ifir_ros.supervisor as sup
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+except PermissionError:
+    print('no SCHED_FIFO here'); sys.exit(0)
+sup.node_command = lambda name, params, extra=(): [
+    sys.executable, '-c', 'import os; print("node policy", os.sched_getscheduler(0))']
+graph = sup.Supervisor('unused.yaml', ('bridge',), log=lambda line: None)
+graph.start()
+print('node exit', graph.procs['bridge'].wait(timeout=30), flush=True)
+"""
+
+
+def test_nodes_start_under_normal_scheduling_whatever_the_supervisor_runs_under():
+    """A supervisor under SCHED_FIFO (a benchmark's listener) must not hand it to the nodes: their
+    start-up and the helpers they spawn would run as realtime work and trip the kernel's RT
+    throttling. A node raises itself to its own realtime_priority."""
+    run = subprocess.run([sys.executable, '-c', _FIFO_SUPERVISOR], capture_output=True,
+                         text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    if 'no SCHED_FIFO' in run.stdout:
+        pytest.skip('the OS refuses SCHED_FIFO here')
+    assert f'node policy {os.SCHED_OTHER}' in run.stdout and 'node exit 0' in run.stdout, run.stdout

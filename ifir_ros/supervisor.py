@@ -16,26 +16,13 @@ import sys
 import time
 
 from ifir_ros.core.errors import InputError
+from ifir_ros.runtime.scheduling import leave_realtime
 
 __all__ = ['NODES', 'STOP_GRACE', 'graph_env', 'fresh_domain_id', 'node_command', 'Supervisor']
 
 NODES = ('bridge', 'controller', 'probe', 'trainer')
 STOP_GRACE = 5.0   # [s] between SIGINT and SIGKILL
 _DOMAINS = itertools.count()
-
-
-def _normal_scheduling():
-    """In the forked child, before the node's interpreter starts: leave a SCHED_FIFO the
-    supervisor runs under (a benchmark's listener does).
-
-    Inherited, it made the nodes' start-up (imports, model compilation) and the helper processes
-    they spawn run as realtime work, enough of it to trip the kernel's RT throttling (95 % of each
-    second), which then stalled the nodes' own loops for tens of milliseconds.
-    """
-    try:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (OSError, AttributeError):
-        pass
 
 
 def graph_env(domain_id=None, base=None):
@@ -127,9 +114,12 @@ class Supervisor:
         out = None
         if self.log_dir is not None:
             out = self._files[name] = open(self.log_path(name), 'w')
+        # Under normal scheduling whatever the supervisor's own (a benchmark's listener runs at
+        # SCHED_FIFO): inherited, the nodes' start-up and the helpers they spawn ran as realtime
+        # work, enough to trip the kernel's RT throttling and stall the nodes' loops.
         self.procs[name] = subprocess.Popen(node_command(name, self.params_file), env=self.env,
                                             stdout=out, stderr=subprocess.STDOUT if out else None,
-                                            start_new_session=True, preexec_fn=_normal_scheduling)
+                                            start_new_session=True, preexec_fn=leave_realtime)
         self.log(f'[ifir_launch] started {name} (pid {self.procs[name].pid})')
         return self.procs[name]
 

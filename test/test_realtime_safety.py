@@ -445,7 +445,7 @@ def test_probe_abort_marks_the_record_invalid_and_the_trainer_refuses_it(tmp_pat
 
 _HELPER_SCHEDULING = """
 import os, sys, threading
-from ifir_ros.runtime.record_writer import normal_scheduling
+from ifir_ros.runtime.scheduling import normal_scheduling
 try:
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
 except PermissionError:

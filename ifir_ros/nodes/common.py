@@ -28,6 +28,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from ifir_ros.core.errors import IfirError, InputError
 from ifir_ros.core.kinematics import JOINT_NAMES
+from ifir_ros.runtime.scheduling import thread_ids
 from ifir_ros.interface.params import ROS_BUILTIN
 
 __all__ = ['ConfigRefused', 'declare_schema', 'node_parameters_from_file', 'schema_callback',
@@ -209,11 +210,7 @@ def set_realtime_priority(node, priority):
     # Every thread of the process: the middleware's receive threads already exist and deliver
     # the messages the node reacts to, so they need the priority as much as the main thread.
     try:
-        tids = [int(t) for t in os.listdir('/proc/self/task')]
-    except OSError:
-        tids = [0]
-    try:
-        for tid in tids:
+        for tid in thread_ids():
             os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(int(priority)))
     except (PermissionError, OSError, AttributeError) as exc:
         node.get_logger().warn(f'realtime_priority {priority} not granted ({exc}); normal scheduling')

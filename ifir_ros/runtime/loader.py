@@ -49,7 +49,8 @@ class LoadResult:
 
 def _lower_priority():
     import signal
-    from ifir_ros.runtime.record_writer import die_with_parent, normal_scheduling
+    from ifir_ros.runtime.record_writer import die_with_parent
+    from ifir_ros.runtime.scheduling import normal_scheduling
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the node's Ctrl-C is the node's to handle
     die_with_parent(signal.SIGKILL)   # nothing to save: a killed node's loads die with it
     normal_scheduling(WORKER_NICENESS)

@@ -18,7 +18,9 @@ import os
 import queue
 import signal
 
-__all__ = ['RecordWriter', 'normal_scheduling', 'die_with_parent']
+from ifir_ros.runtime.scheduling import normal_scheduling
+
+__all__ = ['RecordWriter', 'die_with_parent']
 
 _PR_SET_PDEATHSIG = 1
 _DRAIN_SECONDS = 15    # [s] after the node's death, for the samples already in the pipe
@@ -45,29 +47,6 @@ def die_with_parent(sig=signal.SIGTERM):
     if ok and parent is not None and os.getppid() != parent.pid:
         os.kill(os.getpid(), sig)   # the parent was gone before the request took effect
     return ok
-
-
-def normal_scheduling(niceness=0):
-    """Leave SCHED_FIFO (inherited from a realtime node) for normal scheduling at ``niceness``:
-    a helper process must never compete with the control loops it serves.
-
-    Every thread of the process: on Linux the policy and the niceness belong to a thread, and a
-    spawned child already runs threads of its own (started while its start-up imports ran) that
-    inherited the node's SCHED_FIFO. Threads started later inherit from these.
-    """
-    try:
-        tids = [int(t) for t in os.listdir('/proc/self/task')]
-    except OSError:
-        tids = [0]
-    for tid in tids:
-        try:
-            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-        except (OSError, AttributeError):
-            pass
-        try:
-            os.setpriority(os.PRIO_PROCESS, tid, niceness)
-        except (OSError, AttributeError):
-            pass
 
 
 def _serve(out_dir, npz_path, items, done, written):

@@ -369,6 +369,55 @@ def test_a_stalled_controller_loop_resumes_with_the_safe_torque(tmp_path):
                for tau in first)
 
 
+# -- issue 14: a pause of the whole host is not the controller's communication loss -------------
+def test_a_host_pause_skips_ticks_and_a_controller_pause_still_aborts(tmp_path):
+    # Both paused for longer than the old catch-up race allowed (half the 50 ms timeout, under the
+    # 0.1 s after which the bridge never raced): no abort, the bridge counts the skipped ticks.
+    # Then the controller alone, as long: the robot runs on and aborts. SCHED_FIFO for both, so
+    # that the machine's load does not stall either beside the pauses under test.
+    pause = 0.07
+    save_controller(tmp_path / 'pi.yaml', ifir_spec(0.5, 5.0))
+    params = write_params(tmp_path / 'p.yaml', {
+        'bridge': dict(BRIDGE, command_timeout=0.05, **RT),
+        'controller': dict(LENIENT, controller_file=str(tmp_path / 'pi.yaml'), **RT)})
+    s = Session(tmp_path, params)
+
+    def bridge_diags():
+        return [d for _, name, _, d in s.diags if name == 'bridge']
+    try:
+        bridge = s.graph.start('bridge')
+        controller = s.graph.start('controller')
+        assert s.graph.spin_until(lambda: len(s.rec.commands) > 50, 40)
+        assert s.track(0.3)
+        n_errors, n_diags = len(s.errors), len(bridge_diags())
+        t_stop = time.monotonic()
+        for proc in (controller, bridge):
+            proc.send_signal(signal.SIGSTOP)
+        for proc in (controller, bridge):
+            wait_stopped(proc)
+        time.sleep(max(0.0, t_stop + pause - time.monotonic()))
+        for proc in (bridge, controller):
+            proc.send_signal(signal.SIGCONT)
+        paused = time.monotonic() - t_stop
+        assert s.drive(0.3, 10.0, until=lambda: any(
+            int(d['overruns']) >= 1 for d in bridge_diags()[n_diags:]))
+        s.drive(0.3, 1.0)
+        host_pause_errors = [e for e in s.errors[n_errors:] if e]
+        skipped = max(int(d['skipped_ticks']) for d in bridge_diags())
+        n_errors = len(s.errors)
+        controller.send_signal(signal.SIGSTOP)
+        wait_stopped(controller)
+        time.sleep(pause)
+        controller.send_signal(signal.SIGCONT)
+        assert s.drive(0.3, 10.0, until=lambda: COMM_LOSS in s.errors[n_errors:])
+    finally:
+        s.close()
+    _no_traceback(s, 'bridge', 'controller')
+    print(f'host paused {paused * 1e3:.1f} ms: bridge skipped {skipped} ticks; errors {host_pause_errors}')
+    assert host_pause_errors == []
+    assert skipped >= round(pause * 1000) - 2
+
+
 # -- 3. realtime probing: rolls off the control path; an abort makes the record invalid ----------
 def _probe_reports(log):
     """(longest callback [s cpu], samples lost) of every progress line of the probe's log."""

@@ -252,6 +252,8 @@ def test_levels_error_on_abort_warn_on_degraded_timing_or_drops():
     assert diagnostic_level(jitter, None, 0, 0.005, True)[0] == DiagnosticStatus.WARN
     assert diagnostic_level(good, None, 4, 0.005, True) == (
         DiagnosticStatus.WARN, '4 invalid commands dropped')
+    assert diagnostic_level(good, None, 0, 0.005, True, overruns_in_window=2) == (
+        DiagnosticStatus.WARN, 'the bridge paused 2 time(s) and skipped the ticks it missed')
     # Lockstep has no timing to degrade: a slow real-time factor there is no warning.
     assert diagnostic_level(slow, None, 0, 0.005, False) == (DiagnosticStatus.OK, 'ok')
     # An abort outranks everything else.

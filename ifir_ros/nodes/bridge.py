@@ -16,7 +16,10 @@ Diagnostics (``bridge`` status, about 1 Hz): level ERROR while aborted, WARN whe
 timing is degraded or commands were dropped in it, else OK (`ifir_ros.nodes.bridge_status`); one
 key per value: ticks, commands, ``dropped.<reason>``, error, simulated time, real-time factor and,
 in realtime, per-window p50/p99/max of the tick period error, the command inter-arrival error and
-the state-publish -> command-arrival latency [s].
+the state-publish -> command-arrival latency [s], and ``overruns`` / ``skipped_ticks``: the times
+the bridge itself woke more than half a command timeout late (its host paused it) and the ticks it
+skipped then instead of racing through them (a real control box does not pause with the
+controller's PC, so that pause is not charged to the controller as communication loss).
 
 Time: ``realtime`` paces the ticks to the monotonic wall clock and stamps every message with the
 node's clock (wall time, as a robot driver does), with no ``/clock``; ``lockstep`` advances
@@ -146,6 +149,11 @@ class BridgeNode(Node):
                       'command_jitter': WindowStats('command_jitter'),
                       'latency': WindowStats('latency')}
         self._last_tick_wall = None
+        # Realtime: times the bridge itself woke more than half a command timeout late and the
+        # ticks it skipped then (see _spin_realtime).
+        self.overruns = 0
+        self.skipped_ticks = 0
+        self._overruns_before = 0
         self._last_publish_wall = None
         self._last_command_wall = None
         self._wall0 = time.monotonic()
@@ -278,10 +286,15 @@ class BridgeNode(Node):
             d['window_real_time_factor'] = ((sim_now - self._window_sim0)
                                             / max(wall - self._window_wall0, 1e-9))
         d['sim_time'] = sim_now
+        if not self.lockstep:
+            d['overruns'] = self.overruns
+            d['skipped_ticks'] = self.skipped_ticks
         dropped = sum(self.core.dropped.values())
         level, message = diagnostic_level(d, self.core.error, dropped - self._dropped_before,
-                                          self.command_period, not self.lockstep)
+                                          self.command_period, not self.lockstep,
+                                          self.overruns - self._overruns_before)
         self._dropped_before = dropped
+        self._overruns_before = self.overruns
         msg = diagnostic_array(self, 'bridge', d, level, message)
         self._stamp(msg.header.stamp)
         self.pub_diag.publish(msg)
@@ -331,8 +344,16 @@ def _spin_realtime(node, executor):
         deadline += SIM_DT
         _wait_until(node, executor, deadline)
         now = time.monotonic()
-        if now - deadline > 0.1:
-            deadline = now  # fell far behind (e.g. suspended): do not race to catch up
+        late = now - deadline
+        if late > 0.5 * node.core.command_timeout:
+            # The simulated robot itself slept through this (its host paused: SIGSTOP, a
+            # hypervisor stall). An FR3's control box does not pause with the controller's PC, and
+            # racing through the missed ticks would charge the pause to the controller, whose
+            # commands cannot arrive during the race; so the ticks are skipped and counted. A
+            # pause of the controller alone still finds the robot on time and aborts.
+            node.overruns += 1
+            node.skipped_ticks += int(late / SIM_DT)
+            deadline = now
         if node._last_tick_wall is not None:
             node.stats['period_error'].add(now - node._last_tick_wall)
         node._last_tick_wall = now

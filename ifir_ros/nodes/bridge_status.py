@@ -70,11 +70,19 @@ def timing_level(values, command_period, realtime):
     return DiagnosticStatus.OK, 'ok'
 
 
-def diagnostic_level(values, error, dropped_in_window, command_period, realtime):
-    """(level, message) of the bridge status: ERROR while aborted, then WARN, then OK."""
+def diagnostic_level(values, error, dropped_in_window, command_period, realtime, overruns_in_window=0):
+    """(level, message) of the bridge status: ERROR while aborted, then WARN, then OK.
+
+    ``overruns_in_window``: times in the window the bridge woke more than half a command timeout
+    late (its host paused) and skipped the ticks it missed; degraded timing (WARN).
+    """
     if error:
         return DiagnosticStatus.ERROR, f'aborted: {error} (call ~/recover)'
     level, message = timing_level(values, command_period, realtime)
+    if realtime and overruns_in_window:
+        text = f'the bridge paused {overruns_in_window} time(s) and skipped the ticks it missed'
+        message = text if level == DiagnosticStatus.OK else f'{message}; {text}'
+        level = DiagnosticStatus.WARN
     if dropped_in_window:
         text = f'{dropped_in_window} invalid commands dropped'
         message = text if level == DiagnosticStatus.OK else f'{message}; {text}'

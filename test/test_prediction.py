@@ -1,4 +1,6 @@
 """Predicted closed-loop NRMSE: ARX plant from data, closed loop against an independent transfer function."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy import signal
@@ -86,3 +88,77 @@ def test_ifir_loop_and_a_diverging_loop():
                                 Gamma=np.array([[0.0]]), reference_model={}, passivity={}, training={})
     with pytest.raises(InputError, match='spec.ts'):
         prediction.simulate_closed_loop(exact, wrong_rate, r)
+
+
+# ---------------------------------------------------------------------- the lines and the runtime's timing
+DT = 0.001
+PERIOD = 6.28
+
+
+def _multisine_record(b, a, n_periods=4, taper=0.5, segments=None):
+    """Open-loop record of the plant lfilter(b, a) driven by 24 log-spaced harmonic lines."""
+    k = np.unique(np.rint(np.geomspace(1, 100, 24) * PERIOD / (2 * np.pi) * 1.0005).astype(int))
+    w = 2 * np.pi * k / PERIOD
+    t = np.arange(int(round(n_periods * PERIOD / DT))) * DT
+    phases = np.pi * np.arange(w.size) ** 2 / w.size
+    u = np.sum(np.cos(np.outer(t, w) + phases) / w, axis=1)
+    fade = np.clip(np.minimum(t, t[-1] - t) / taper, 0.0, 1.0)
+    u *= fade * fade * (3 - 2 * fade)
+    meta = {'excitation': {'frequencies_rad_s': w.tolist(), 'period_s': PERIOD, 'taper_s': taper,
+                           'settle_s': 0.0}}
+    y = signal.lfilter(b, a, u)
+    return ProbeData(u=u[:, None], y=y[:, None], ts=DT, segments=segments, meta=meta), w
+
+
+def _resonant_velocity_plant():
+    """1 / (J s + d) times a 60 rad/s mode with 30 % damping, ZOH at 1 kHz: (b, a) in z^-1."""
+    J, d, wn, zeta = 0.1, 2.0, 60.0, 0.3
+    num = [wn ** 2]
+    den = np.polymul([J, d], [1.0, 2 * zeta * wn, wn ** 2])
+    b, a, _ = signal.cont2discrete((num, den), DT, method='zoh')
+    return np.ravel(b), np.ravel(a)
+
+
+def test_line_response_is_the_plants_frequency_response_at_the_lines():
+    b, a = _resonant_velocity_plant()
+    data, w = _multisine_record(b, a)
+    got_w, P = prediction.line_response(data)
+    np.testing.assert_array_equal(got_w, w)
+    _, exact = signal.freqz(b, a, w * DT)
+    np.testing.assert_allclose(P[:, 0, 0], exact, rtol=1e-3)
+    # Nothing to fit: no periodic excitation named, or segments shorter than two periods.
+    assert prediction.line_response(ProbeData(u=data.u, y=data.y, ts=DT, segments=None, meta={})) is None
+    short = ProbeData(u=data.u, y=data.y, ts=DT, segments=np.array([0, len(data.u) // 2]), meta=data.meta)
+    assert prediction.line_response(short) is None
+
+
+def test_the_line_correction_recovers_a_mode_the_first_order_arx_misses():
+    b, a = _resonant_velocity_plant()
+    data, _ = _multisine_record(b, a)
+    exact = prediction.ArxPlant(A=-a[None, 1:], B=b[None, 1:], ts=DT)
+    corrected = prediction.line_corrected_plant(data)
+    assert corrected.correction is not None and corrected.ts == DT
+    alone = replace(corrected, correction=None)
+    r = np.zeros((2500, 1))
+    r[200:] = 1.0
+    model = ReferenceModel.first_order(0.05)
+    pi = {'pid': pid_spec(0.1 * 20, 2.0 * 20, 0.0)}    # M_r's 20 rad/s on the rigid body
+    want = prediction.predict_nrmse(exact, pi, {'step': r}, model)['step']['pid']
+    got = prediction.predict_nrmse(corrected, pi, {'step': r}, model)['step']['pid']
+    without = prediction.predict_nrmse(alone, pi, {'step': r}, model)['step']['pid']
+    print(f'step NRMSE of the PI: true plant {want:.4f}, line-corrected model {got:.4f}, ARX(1) '
+          f'alone {without:.4f}')
+    assert got == pytest.approx(want, rel=0.05)
+    assert abs(without - want) > 4 * abs(got - want)
+
+
+def test_an_ifir_slower_than_the_plant_runs_on_the_mean_since_its_last_tick_and_holds():
+    # y(t) = 0.5 y(t-1) + u(t-1) at 1 ms; u = 0.5 e at 5 ms on the mean of the five outputs since
+    # the controller's last tick. By hand: u = 0.5 at t = 0; y1..y5 = 0.5, 0.75, 0.875, 0.9375,
+    # 0.96875; at t = 5 the mean is 0.80625, so u = 0.096875 and y6 = 0.484375 + 0.096875.
+    plant = prediction.ArxPlant(A=np.array([[0.5]]), B=np.array([[1.0]]), ts=DT)
+    gain = ControllerSpec(kind='ifir', ts=0.005, nc=1, order=1, H=np.array([[[0.5]]]),
+                          Gamma=np.array([[0.0]]), reference_model={}, passivity={}, training={})
+    y = prediction.simulate_closed_loop(plant, gain, np.ones((12, 1)))[:, 0]
+    np.testing.assert_allclose(y[:6], [0.0, 0.5, 0.75, 0.875, 0.9375, 0.96875])
+    assert y[6] == pytest.approx(0.5 * 0.96875 + 0.096875)

@@ -1,12 +1,23 @@
 """Closed-loop NRMSE predicted from the probe data alone, before a controller runs on the plant.
 
-The probe record (u, y) is resampled to the controller period as the trainer does, and a low-order
-ARX model y(t) = sum_i A_i y(t-i) + sum_j B_j u(t-j) (matrix coefficients, one least-squares fit
-over every segment) stands in for the plant. Each trained controller is then run against it in a
-discrete closed loop on the experiment's test references, and the NRMSE is taken against
-y* = M_r(r) as the evaluation does. A PID is run at the model's period: its gains are rate-free.
+The plant model is a first-order ARX model y(t) = A y(t-1) + B x(t-1) (matrix coefficients, one
+least-squares fit over every segment: the rigid body with its damping), driven through a
+correction FIR x = D * u that the probe's own lines determine: where the record is periodic in
+steady state, the frequency response at each excited line (sinusoids fitted by least squares over
+each segment, ``line_response``) divided by the ARX model's gives D there, and D is interpolated
+between the lines and held beyond them ("a non-parametric estimate at the excited lines plus a
+low-order model elsewhere"). That puts the plate's modes, the torque path's delay and the filters
+into the model, which a higher-order equation-error ARX fit does not: fitted to the PD-probed
+records, orders 3 to 8 put fast poles and zeros into the model that make the loop diverge with
+controllers that are stable on the simulated FR3.
+
+Each trained controller then runs against the model at the probe's 1 kHz with the runtime's timing:
+the iFIR at its own period on the mean of the samples since its last tick, its command held; the
+PID every tick (its gains are rate-free). The NRMSE is taken against y* = M_r(r) as the evaluation
+does.
 """
 from dataclasses import dataclass, replace
+import json
 
 import numpy as np
 
@@ -16,23 +27,31 @@ from .errors import InputError
 from .gram import segment_starts
 from .metrics import nrmse
 
-# Order of the ARX plant model: one lag, the rigid body with its damping (inertia and friction seen
-# through the resampling). Fitted by equation error to the PD-probed records, orders 3 to 6 put
-# fast poles and zeros into the model that make the loop diverge with controllers that are stable
-# on the simulated FR3 (joint_nominal, cartesian_siso_mr1, cartesian_mimo_mr1), and order 2 misranks
-# the SISO random row; order 1 ranks the iFIR against the PID as measured on all five rows.
+# Order of the ARX plant model: one lag, the rigid body with its damping. The lines add the rest.
 ARX_ORDER = 1
 # A simulated output beyond this multiple of the reference's peak counts as an unstable loop.
 DIVERGENCE_FACTOR = 1e3
+# The line estimate needs this many excitation periods of steady data in every segment: with fewer
+# (the Cartesian probe holds 1.3 per direction between its settle and taper), the transients of the
+# segment's start leak into the fitted lines. Elsewhere the ARX model stands alone.
+MIN_PERIODS = 2.0
+# Samples skipped after a segment's settle and fade-in before its lines are fitted: the PD loop's
+# transient [s].
+TRANSIENT_S = 0.5
+# Correction FIR: designed on an FFT grid of FIR_FFT points, its first FIR_FFT // 4 taps kept with a
+# cosine taper over the last quarter of those (the interpolated response is smooth, so its impulse
+# response is short against the 4 s kept at 1 kHz).
+FIR_FFT = 16384
 
 
 @dataclass(frozen=True)
 class ArxPlant:
-    """y(t) = A @ [y(t-1); ...; y(t-na)] + B @ [u(t-1); ...; u(t-nb)], nc channels, period ts."""
+    """y(t) = A @ [y(t-1); ...; y(t-na)] + B @ [x(t-1); ...; x(t-nb)], x = D * u, nc channels, period ts."""
 
     A: np.ndarray
     B: np.ndarray
     ts: float
+    correction: np.ndarray = None   # (taps, nc, nc) FIR D: the ARX input is x = D * u; None: x = u
 
     @property
     def nc(self):
@@ -83,14 +102,111 @@ def plant_from_probe(data, ts, method='mean', order=ARX_ORDER):
     return fit_arx(u, y, ts, order=order, segments=vrft.resample_segments(data.segments, factor))
 
 
+def line_response(data):
+    """Frequency response at the probe's excited lines, or None when the record cannot give it.
+
+    Per segment, sinusoids at the lines (plus an offset and a drift) are fitted by least squares to
+    u and y over the steady part: after the settle, the fade-in and ``TRANSIENT_S``, before the
+    fade-out. With nc channels and S segments, P(w) = Y U^+ over the segments (one direction each in
+    Cartesian space).
+
+    Returns
+    -------
+    (w, P) : ((K,) ndarray [rad/s], (K, nc, nc) complex ndarray), or None when the meta names no
+    periodic excitation or a segment holds fewer than ``MIN_PERIODS`` periods of steady data.
+    """
+    meta = data.meta if isinstance(data.meta, dict) else json.loads(data.meta or '{}')
+    exc = meta.get('excitation') or {}
+    w, period = exc.get('frequencies_rad_s'), exc.get('period_s')
+    if not w or not period:
+        return None
+    w = np.asarray(w, float)
+    taper = float(exc.get('taper_s', 0.0))
+    skip = int(round((float(exc.get('settle_s', 0.0)) + taper + TRANSIENT_S) / data.ts))
+    starts = segment_starts(data.segments, len(data.u))
+    U, Y = [], []
+    for a, b in zip(starts, list(starts[1:]) + [len(data.u)]):
+        i0, i1 = a + skip, b - int(round(taper / data.ts))
+        if (i1 - i0) * data.ts < MIN_PERIODS * period:
+            return None
+        t = np.arange(i1 - i0) * data.ts
+        basis = np.concatenate([np.cos(np.outer(t, w)), np.sin(np.outer(t, w)),
+                                np.ones((t.size, 1)), t[:, None]], axis=1)
+        coef = np.linalg.lstsq(basis, np.concatenate([data.u[i0:i1], data.y[i0:i1]], axis=1),
+                               rcond=None)[0]
+        phasor = coef[:w.size] - 1j * coef[w.size:2 * w.size]           # (K, 2 nc)
+        nc = data.u.shape[1]
+        U.append(phasor[:, :nc])
+        Y.append(phasor[:, nc:])
+    U, Y = np.stack(U, axis=-1), np.stack(Y, axis=-1)                   # (K, nc, S)
+    return w, np.einsum('kis,ksj->kij', Y, np.linalg.pinv(U))
+
+
+def arx_response(plant, w):
+    """(K, nc, nc) frequency response of the ARX part of ``plant`` (order 1) at w [rad/s]."""
+    if plant.na != 1 or plant.nb != 1:
+        raise InputError('plant', 'the frequency response is implemented for first-order ARX models')
+    eye = np.eye(plant.nc)
+    z1 = np.exp(-1j * np.asarray(w, float) * plant.ts)
+    return np.stack([np.linalg.solve(eye - plant.A * z, plant.B * z) for z in z1])
+
+
+def correction_fir(w, D, ts, n_fft=FIR_FFT):
+    """Causal FIR (taps, nc, nc) whose response is D at the lines w, interpolated in between.
+
+    Log-magnitude and unwrapped phase are interpolated linearly in log w; below the lowest line both
+    are held, above the highest the magnitude is held and the phase goes on with the slope of the
+    last two lines (a delay).
+    """
+    grid = np.fft.rfftfreq(n_fft, ts) * 2 * np.pi
+    log_w, log_g = np.log(w), np.log(np.clip(grid, w[0], None))
+    nc = D.shape[1]
+    response = np.zeros((grid.size, nc, nc), complex)
+    for i in range(nc):
+        for j in range(nc):
+            mag = np.log(np.maximum(np.abs(D[:, i, j]), 1e-300))
+            phase = np.unwrap(np.angle(D[:, i, j]))
+            slope = (phase[-1] - phase[-2]) / (w[-1] - w[-2]) if w.size > 1 else 0.0
+            ph = np.where(grid <= w[-1], np.interp(log_g, log_w, phase),
+                          phase[-1] + slope * (grid - w[-1]))
+            response[:, i, j] = np.exp(np.interp(log_g, log_w, mag) + 1j * ph)
+    response[0] = response[0].real
+    response[-1] = response[-1].real
+    taps = np.fft.irfft(response, n=n_fft, axis=0)[:n_fft // 4]
+    fade = n_fft // 16
+    taps[-fade:] *= (0.5 * (1.0 + np.cos(np.linspace(0.0, np.pi, fade))))[:, None, None]
+    return taps
+
+
+def line_corrected_plant(data):
+    """The prediction's plant at the record's own period: ARX(1), corrected at the lines if it can be.
+
+    Returns
+    -------
+    ArxPlant
+        ``correction`` is None where ``line_response`` gives nothing (then the ARX model alone).
+    """
+    plant = fit_arx(data.u, data.y, data.ts, order=ARX_ORDER, segments=data.segments)
+    lines = line_response(data)
+    if lines is None:
+        return plant
+    w, P = lines
+    Pa = arx_response(plant, w)
+    D = np.stack([P[k] @ np.linalg.inv(Pa[k]) for k in range(w.size)])
+    return replace(plant, correction=correction_fir(w, D, data.ts))
+
+
 def simulate_closed_loop(plant, spec, r):
-    """Output of the loop e = r - y, u = C(e), plant ARX, from rest, at the plant's period.
+    """Output of the loop e = r - y, u = C(e), plant ARX (after its correction), from rest.
+
+    The loop runs at the plant's period. A PID runs every tick (at plant.ts: its gains are
+    rate-free); an iFIR whose period is k plant periods runs every k-th tick on the mean of the k
+    outputs since its last tick, its command held in between, as the controller node does.
 
     Parameters
     ----------
     plant : ArxPlant
     spec : ControllerSpec
-        The controller (a PID is run at plant.ts).
     r : (N, nc) ndarray
         Reference at plant.ts.
 
@@ -99,26 +215,44 @@ def simulate_closed_loop(plant, spec, r):
     y : (N, nc) ndarray, or None when the loop diverges.
     """
     r = np.asarray(r, float)
+    every = 1
     if spec.kind == 'pid':
         spec = replace(spec, ts=plant.ts)
-    elif abs(spec.ts - plant.ts) > 1e-12 * plant.ts:
-        raise InputError('spec.ts', f'{spec.ts} s differs from the plant model period {plant.ts} s')
+    else:
+        ratio = spec.ts / plant.ts
+        every = int(round(ratio))
+        if every < 1 or abs(ratio - every) > 1e-9 * ratio:
+            raise InputError('spec.ts', f'{spec.ts} s is not a whole multiple of the plant model period '
+                                        f'{plant.ts} s')
     controller = make_controller(spec)
     n, nc = r.shape
     na, nb = plant.na, plant.nb
+    fir = plant.correction
     y_hist = np.zeros((na, nc))            # y(t-1), ..., y(t-na)
-    u_hist = np.zeros((nb, nc))
+    x_hist = np.zeros((nb, nc))            # x(t-1), ..., x(t-nb)
+    u_hist = None if fir is None else np.zeros((len(fir), nc))   # u(t), u(t-1), ... for the FIR
     y = np.zeros((n, nc))
+    u, y_sum = np.zeros(nc), np.zeros(nc)
     limit = DIVERGENCE_FACTOR * max(float(np.max(np.abs(r))), 1e-12)
     for t in range(n):
-        y[t] = plant.A @ y_hist.ravel() + plant.B @ u_hist.ravel()
+        y[t] = plant.A @ y_hist.ravel() + plant.B @ x_hist.ravel()
         if not np.all(np.isfinite(y[t])) or np.max(np.abs(y[t])) > limit:
             return None
-        u = np.asarray(controller.step(r[t] - y[t]), float).reshape(nc)
+        y_sum += y[t]
+        if t % every == 0:
+            measured = y_sum / min(every, t + 1)
+            u = np.asarray(controller.step(r[t] - measured), float).reshape(nc)
+            y_sum[:] = 0.0
+        if fir is None:
+            x = u
+        else:
+            u_hist = np.roll(u_hist, 1, axis=0)
+            u_hist[0] = u
+            x = np.einsum('kij,kj->i', fir, u_hist)
         y_hist = np.roll(y_hist, 1, axis=0)
         y_hist[0] = y[t]
-        u_hist = np.roll(u_hist, 1, axis=0)
-        u_hist[0] = u
+        x_hist = np.roll(x_hist, 1, axis=0)
+        x_hist[0] = x
     return y
 
 

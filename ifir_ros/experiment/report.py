@@ -124,8 +124,10 @@ def write_report(outcome, out_dir):
 def prediction_lines(res):
     """The NRMSE the trainer predicted from the probe data beside what the simulation measured."""
     lines = ['## Predicted before the evaluation (from the probe data alone)', '',
-             'An ARX plant model fitted to the probe record, in closed loop with each trained controller '
-             'on the same references.', '',
+             'A first-order ARX plant model fitted to the probe record, corrected to the frequency '
+             'response measured at the probe\'s lines where the record is periodic in steady state '
+             '(`core/prediction.py`), in closed loop at 1 kHz with each trained controller at its own '
+             'rate on the same references.', '',
              '| profile | PID predicted | PID measured | iFIR predicted | iFIR measured | '
              'iFIR unconstrained predicted | measured |', '|' + '---|' * 7]
     warnings = []

@@ -315,10 +315,11 @@ def prepare_controllers(setup, out_dir, say=print, cache=None):
 def predict(setup, data, specs):
     """Predicted NRMSE per non-Bode profile and controller, from the probe data alone.
 
-    The references are the evaluation's own profiles sampled at the iFIR period.
+    The plant model is at the record's own period (1 kHz), so the references are the evaluation's
+    own profiles sampled there, and each controller runs with the runtime's timing.
     """
-    ts = setup.trainer['ts']
-    plant = prediction.plant_from_probe(data, ts, method=setup.trainer['vrft.resample'])
+    plant = prediction.line_corrected_plant(data)
+    ts = plant.ts
     references = {}
     for profile, _, duration, reference in profile_tests(setup):
         if profile != 'bode':

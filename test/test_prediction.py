@@ -162,3 +162,33 @@ def test_an_ifir_slower_than_the_plant_runs_on_the_mean_since_its_last_tick_and_
     y = prediction.simulate_closed_loop(plant, gain, np.ones((12, 1)))[:, 0]
     np.testing.assert_allclose(y[:6], [0.0, 0.5, 0.75, 0.875, 0.9375, 0.96875])
     assert y[6] == pytest.approx(0.5 * 0.96875 + 0.096875)
+
+
+def test_fit_arx_with_friction_recovers_a_coulomb_term_and_the_loop_sees_it():
+    # y(t) = 0.99 y(t-1) + 0.01 u(t-1) - 0.004 tanh(y(t-1) / 0.05): a damped inertia with friction.
+    rng = np.random.default_rng(5)
+    u = rng.standard_normal(20000)
+    y = np.zeros_like(u)
+    for t in range(1, len(u)):
+        y[t] = 0.99 * y[t - 1] + 0.01 * u[t - 1] - 0.004 * np.tanh(y[t - 1] / 0.05)
+    plant = prediction.fit_arx(u[:, None], y[:, None], DT, friction=True, friction_speed=0.05)
+    np.testing.assert_allclose([plant.A[0, 0], plant.B[0, 0], plant.friction[0, 0]], [0.99, 0.01, -0.004],
+                               atol=1e-9)
+    # The default speed is the unit-free rule.
+    default = prediction.fit_arx(u[:, None], y[:, None], DT, friction=True)
+    assert default.friction_speed[0] == pytest.approx(prediction.FRICTION_SPEED * np.sqrt(np.mean(y ** 2)))
+    # In closed loop the friction is there: a PI at rest against a small step lags the frictionless loop.
+    r = np.full((800, 1), 0.02)
+    pi = pid_spec(1.0, 5.0, 0.0)
+    with_f = prediction.simulate_closed_loop(plant, pi, r)
+    without = prediction.simulate_closed_loop(replace(plant, friction=None), pi, r)
+    expected = np.zeros(800)
+    integral, prev_u = 0.0, 0.0
+    for t in range(800):
+        expected[t] = 0.99 * (expected[t - 1] if t else 0.0) + 0.01 * prev_u - (
+            0.004 * np.tanh(expected[t - 1] / 0.05) if t else 0.0)
+        e = 0.02 - expected[t]
+        integral += DT * e
+        prev_u = 1.0 * e + 5.0 * integral
+    np.testing.assert_allclose(with_f[:, 0], expected, atol=1e-9)
+    assert np.all(with_f[50:, 0] < without[50:, 0])

@@ -31,6 +31,11 @@ from .metrics import nrmse
 ARX_ORDER = 1
 # A simulated output beyond this multiple of the reference's peak counts as an unstable loop.
 DIVERGENCE_FACTOR = 1e3
+# Coulomb friction's smoothing speed in the prediction model, as a fraction of the probe record's rms
+# output. Without the term the model misses what friction does at the Cartesian trapezoid's start
+# and reversals: it predicted 0.086 for both controllers where the simulation gave 0.110 / 0.105
+# (cartesian_siso_mr1), with it 0.11 / 0.11.
+FRICTION_SPEED = 0.2
 # The line estimate needs this many excitation periods of steady data in every segment: with fewer
 # (the Cartesian probe holds 1.3 per direction between its settle and taper), the transients of the
 # segment's start leak into the fitted lines. Elsewhere the ARX model stands alone.
@@ -46,12 +51,18 @@ FIR_FFT = 16384
 
 @dataclass(frozen=True)
 class ArxPlant:
-    """y(t) = A @ [y(t-1); ...; y(t-na)] + B @ [x(t-1); ...; x(t-nb)], x = D * u, nc channels, period ts."""
+    """y(t) = A [y(t-1); ...] + B [x(t-1); ...] + F tanh(y(t-1) / v), x = D * u; nc channels, period ts.
+
+    F tanh(y / v) is Coulomb friction smoothed over the speed v, seen through the plant's input gain
+    (None: none); D is the line correction (None: x = u).
+    """
 
     A: np.ndarray
     B: np.ndarray
     ts: float
-    correction: np.ndarray = None   # (taps, nc, nc) FIR D: the ARX input is x = D * u; None: x = u
+    correction: np.ndarray = None   # (taps, nc, nc) FIR D
+    friction: np.ndarray = None     # (nc, nc) F
+    friction_speed: np.ndarray = None   # (nc,) v
 
     @property
     def nc(self):
@@ -66,8 +77,11 @@ class ArxPlant:
         return self.B.shape[1] // self.nc
 
 
-def fit_arx(u, y, ts, order=ARX_ORDER, segments=None):
+def fit_arx(u, y, ts, order=ARX_ORDER, segments=None, friction=False, friction_speed=None):
     """Least-squares ARX model of u -> y (both (N, nc)) with na = nb = order, per segment.
+
+    With ``friction``, a Coulomb term F tanh(y(t-1) / v) joins the regression, v per channel
+    ``friction_speed`` or by default ``FRICTION_SPEED`` times the record's rms y (unit-free).
 
     Returns
     -------
@@ -78,6 +92,10 @@ def fit_arx(u, y, ts, order=ARX_ORDER, segments=None):
     if u.shape != y.shape:
         raise InputError('u', f'shape {u.shape} does not match y {y.shape}')
     nc = u.shape[1]
+    speed = None
+    if friction:
+        speed = (FRICTION_SPEED * np.maximum(np.sqrt(np.mean(y ** 2, axis=0)), 1e-12)
+                 if friction_speed is None else np.broadcast_to(np.asarray(friction_speed, float), (nc,)))
     rows, targets = [], []
     starts = segment_starts(segments, len(u))
     for a, b in zip(starts, list(starts[1:]) + [len(u)]):
@@ -85,14 +103,18 @@ def fit_arx(u, y, ts, order=ARX_ORDER, segments=None):
             continue
         t = np.arange(a + order, b)
         lags = np.arange(1, order + 1)
-        rows.append(np.concatenate([y[t[:, None] - lags].reshape(len(t), -1),
-                                    u[t[:, None] - lags].reshape(len(t), -1)], axis=1))
+        parts = [y[t[:, None] - lags].reshape(len(t), -1), u[t[:, None] - lags].reshape(len(t), -1)]
+        if friction:
+            parts.append(np.tanh(y[t - 1] / speed))
+        rows.append(np.concatenate(parts, axis=1))
         targets.append(y[t])
     if not rows:
         raise InputError('data', f'no segment is longer than the ARX order {order}')
     phi, target = np.concatenate(rows), np.concatenate(targets)
-    theta = np.linalg.lstsq(phi, target, rcond=None)[0].T          # (nc, 2 order nc)
-    return ArxPlant(A=theta[:, :order * nc], B=theta[:, order * nc:], ts=float(ts))
+    theta = np.linalg.lstsq(phi, target, rcond=None)[0].T          # (nc, 2 order nc [+ nc])
+    n = order * nc
+    return ArxPlant(A=theta[:, :n], B=theta[:, n:2 * n], ts=float(ts),
+                    friction=theta[:, 2 * n:] if friction else None, friction_speed=speed)
 
 
 def plant_from_probe(data, ts, method='mean', order=ARX_ORDER):
@@ -179,15 +201,21 @@ def correction_fir(w, D, ts, n_fft=FIR_FFT):
 
 
 def line_corrected_plant(data):
-    """The prediction's plant at the record's own period: ARX(1), corrected at the lines if it can be.
+    """The prediction's plant at the record's own period: ARX(1) corrected at the lines where the
+    record allows, else ARX(1) with Coulomb friction.
 
     Returns
     -------
     ArxPlant
         ``correction`` is None where ``line_response`` gives nothing (then the ARX model alone).
     """
-    plant = fit_arx(data.u, data.y, data.ts, order=ARX_ORDER, segments=data.segments)
     lines = line_response(data)
+    # The response at the lines is the best linear approximation at the probe's amplitude, so it
+    # holds what friction does there already; a Coulomb term beside it would count it twice (on
+    # joint_retrained it took the prediction from 0.035 / 0.021 to 0.37 / 0.40 against a measured
+    # 0.048 / 0.028). Without lines the term stands in for it.
+    plant = fit_arx(data.u, data.y, data.ts, order=ARX_ORDER, segments=data.segments,
+                    friction=lines is None)
     if lines is None:
         return plant
     w, P = lines
@@ -234,8 +262,11 @@ def simulate_closed_loop(plant, spec, r):
     y = np.zeros((n, nc))
     u, y_sum = np.zeros(nc), np.zeros(nc)
     limit = DIVERGENCE_FACTOR * max(float(np.max(np.abs(r))), 1e-12)
+    friction, speed = plant.friction, plant.friction_speed
     for t in range(n):
         y[t] = plant.A @ y_hist.ravel() + plant.B @ x_hist.ravel()
+        if friction is not None:
+            y[t] += friction @ np.tanh(y_hist[0] / speed)
         if not np.all(np.isfinite(y[t])) or np.max(np.abs(y[t])) > limit:
             return None
         y_sum += y[t]

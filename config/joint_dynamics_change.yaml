@@ -62,4 +62,4 @@ experiment:
       - "Strip damping ratio 1 % (beech material damping 0.5-1 %); joint 7 friction, damping and armature from fr3.md."
       - "Measurement noise: white 0.0005 rad/s on dq (no official FR3 figure); libfranka's rate limiter on (its default)."
       - "PID: fitted on the same 200 Hz data as the iFIR and run at 1 kHz on full-rate measurements (pid.fit_ts)."
-      - "Passive iFIR: eps by the trainer's rule (passivity.eps_rule pid: half the VRFT PID's certified margin on F)."
+      - "Passive iFIR: eps by the trainer's rule (passivity.eps_rule predicted: of 0.5, 1, 2 and 4 times the VRFT PID's certified margin on F, the one whose passive iFIR the probe data predict to track a step best)."

@@ -20,16 +20,19 @@ from ifir_ros.core.verify import verify_controller
 PERIOD = 6.28  # s, a whole number of samples at 1 kHz and 200 Hz
 
 
-def plant_data(seconds=40.0, noise=1e-4, seed=0):
+def plant_data(seconds=40.0, noise=1e-4, seed=0, harmonics=tuple(range(1, 11))):
     """Closed-loop P-probe of a rigid inertia J = 0.1 with viscous damping b = 0.2 at 1 kHz.
 
-    The reference is a position multisine periodic in PERIOD; u = kp (q_ref - q) - kd dq.
+    The reference is a position multisine periodic in PERIOD (lines at ``harmonics`` of it, 0.05 rad
+    each up to the tenth, falling as 1/k above); u = kp (q_ref - q) - kd dq.
     """
     ts = 0.001
     n = int(seconds / ts)
     t = np.arange(n) * ts
-    w = 2 * np.pi / PERIOD * np.arange(1, 11)
-    q_ref = 0.05 * np.sin(np.outer(t, w) + np.linspace(0, np.pi, 10)).sum(axis=1)
+    harm = np.asarray(harmonics, float)
+    w = 2 * np.pi / PERIOD * harm
+    amp = 0.05 * np.minimum(1.0, 10.0 / harm)
+    q_ref = (amp * np.sin(np.outer(t, w) + np.linspace(0, np.pi, harm.size))).sum(axis=1)
     rng = np.random.default_rng(seed)
     J, b, kp, kd = 0.1, 0.2, 20.0, 2.0
     q = dq = 0.0
@@ -41,8 +44,8 @@ def plant_data(seconds=40.0, noise=1e-4, seed=0):
         ddq = (u[k] - b * dq) / J
         dq += ts * ddq      # semi-implicit Euler: exact enough for a test plant
         q += ts * dq
-    meta = {'excitation': {'period_s': PERIOD, 'frequencies_rad_s': w.tolist(), 'w_min': 1.0, 'w_max': 10.0,
-                           'n_sines': 10}}
+    meta = {'excitation': {'period_s': PERIOD, 'frequencies_rad_s': w.tolist(), 'w_min': float(w.min()),
+                           'w_max': float(w.max()), 'n_sines': int(harm.size)}}
     return ProbeData(u=u[:, None], y=y[:, None], ts=ts, meta=meta)
 
 

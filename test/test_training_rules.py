@@ -29,6 +29,49 @@ def test_eps_rule_fixed_keeps_the_configured_eps(data):
     assert res.report['eps'] == {'rule': 'fixed', 'value': 0.3}
 
 
+@pytest.fixture(scope='module')
+def wide_data():
+    """The same probe with lines up to 60 rad/s, past twice M_r's 20 rad/s pole."""
+    return plant_data(seconds=30.0, harmonics=(1, 2, 3, 5, 8, 13, 21, 34, 60))
+
+
+def test_eps_rule_predicted_keeps_the_candidate_with_the_lowest_predicted_step_nrmse(wide_data):
+    data = wide_data
+    fractions = [0.25, 1.0, 3.0]
+    res = train(data, config(passivity={'eps': 1e-4, 'eps_rule': 'predicted', 'eps_fractions': fractions}))
+    margin = res.specs['pid'].passivity['bound']
+    report = res.report['eps']
+    assert report['rule'] == 'predicted'
+    tried = report['candidates']
+    assert [c['eps'] for c in tried] == pytest.approx([f * margin for f in fractions])
+    # Each candidate's figure is what the prediction gives its controller, recomputed here for the
+    # chosen one; the chosen one is the lowest, and it is certified with its own eps.
+    scores = [c['predicted_step_nrmse'] for c in tried]
+    assert report['value'] == pytest.approx(tried[int(np.argmin(scores))]['eps'])
+    plant = prediction.line_corrected_plant(data)
+    amplitude = np.sqrt(np.mean(data.y ** 2, axis=0))
+    model = ReferenceModel.first_order(0.05)
+    assert prediction.predicted_step_nrmse(plant, res.specs['ifir'], model, amplitude) == pytest.approx(min(scores))
+    assert len(set(np.round(scores, 9))) == len(scores)      # the candidates differ
+    cert = verify_controller(res.specs['ifir'])
+    assert cert.certified and cert.bound >= report['value'] * (1 - 1e-3)
+
+
+def test_eps_rule_predicted_falls_back_to_the_pid_rule_when_the_lines_stop_below_the_loop_band(data):
+    # The fixture's lines end at 10 rad/s; M_r's pole is at 20 rad/s.
+    res = train(data, config(passivity={'eps': 1e-4, 'eps_rule': 'predicted', 'eps_fraction': 0.5}))
+    report = res.report['eps']
+    assert 'below twice' in report['fallback'] and 'candidates' not in report
+    assert report['value'] == pytest.approx(0.5 * res.specs['pid'].passivity['bound'])
+
+
+@pytest.mark.parametrize('fractions', [[], [0.5] * 17])
+def test_eps_rule_predicted_refuses_an_empty_or_long_candidate_list(wide_data, fractions):
+    from ifir_ros.core.errors import InputError
+    with pytest.raises(InputError, match='passivity.eps_fractions'):
+        train(wide_data, config(passivity={'eps_rule': 'predicted', 'eps_fractions': fractions}))
+
+
 def test_tc_prior_is_reported_and_trades_data_fit_for_the_prior(data):
     plain = train(data, config(order=40, baselines=['ifir_unconstrained']))
     res = train(data, config(order=40, baselines=['ifir_unconstrained'], vrft={'regularization': 'tc'}))

@@ -310,3 +310,24 @@ def predict_nrmse(plant, specs, references, model):
             y = simulate_closed_loop(plant, spec, r)
             out[profile][name] = None if y is None else float(nrmse(y, target))
     return out
+
+
+# The step the trainer's eps selection predicts: from rest at STEP_T0, held for STEP_DURATION [s],
+# as the joint experiments' step.
+STEP_T0 = 0.2
+STEP_DURATION = 2.5
+
+
+def predicted_step_nrmse(plant, spec, model, amplitude):
+    """Predicted NRMSE of ``spec`` on a step of ``amplitude`` (one value per channel, all at once).
+
+    Returns
+    -------
+    float, or inf when the predicted loop diverges.
+    """
+    n = int(round(STEP_DURATION / plant.ts)) + 1
+    r = np.zeros((n, plant.nc))
+    r[int(round(STEP_T0 / plant.ts)):] = np.broadcast_to(np.asarray(amplitude, float), (plant.nc,))
+    y = simulate_closed_loop(plant, spec, r)
+    return float('inf') if y is None else float(nrmse(y, model.simulate(r, plant.ts)))
+

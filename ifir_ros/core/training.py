@@ -11,7 +11,7 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from . import regularization, vrft
+from . import prediction, regularization, vrft
 from .errors import InputError, SynthesisError
 from .controller_spec import ControllerSpec
 from .gram import ifir_gram
@@ -20,6 +20,9 @@ from .reference import ReferenceModel
 from .synthesis import SynthesisOptions, synthesize_ifir
 from .training_limits import check_training_inputs
 from .verify import verify_controller
+
+# eps_rule predicted: each candidate costs one synthesis and one predicted step.
+MAX_EPS_CANDIDATES = 16
 
 # The IV Gram is projected on the PSD cone, so directions the excitation never reached have no
 # curvature; this relative ridge (of trace(R)/p) makes the fit unique there without biasing it.
@@ -95,15 +98,19 @@ def _train(data, config, progress=None):
         fit_gram = _apply_prior(ls_gram, gram, config, stage_times, result.report, say)
 
     pid = None
-    if 'pid' in config['baselines'] or config['passivity.eps_rule'] == 'pid':
+    if 'pid' in config['baselines'] or config['passivity.eps_rule'] in ('pid', 'predicted'):
         pid = _train_pid(data, config, model, say)
     eps = _epsilon(config, pid, result.report, say)
     variants = [('ifir', config['passivity.enforce'])]
     if 'ifir_unconstrained' in config['baselines']:
         variants.append(('ifir_unconstrained', False))
     for name, passive in variants:
-        result.specs[name] = _train_ifir(name, gram, fit_gram, config, passive, eps, stage_times, cond, ridge,
-                                         say)
+        if passive and config['passivity.eps_rule'] == 'predicted':
+            result.specs[name] = _train_ifir_by_prediction(data, model, pid, gram, fit_gram, config, stage_times,
+                                                           cond, ridge, result.report, say)
+        else:
+            result.specs[name] = _train_ifir(name, gram, fit_gram, config, passive, eps, stage_times, cond,
+                                             ridge, say)
         result.report['controllers'][name] = result.specs[name].training
     if 'pid' in config['baselines']:
         result.specs['pid'] = pid
@@ -116,16 +123,89 @@ def _epsilon(config, pid, report, say):
 
     The rule ties the margin to the damping the VRFT PID fitted on the same data: its certified
     min eig F is 2 kp (SISO) or min eig (Kp + Kp'), in the plant's units, so one fraction serves
-    joint [Nm s/rad] and Cartesian [N s/m] data alike. The configured eps stays as the floor.
+    joint [Nm s/rad] and Cartesian [N s/m] data alike. The configured eps stays as the floor. The
+    ``predicted`` rule picks its fraction later (``_train_ifir_by_prediction``); this returns the
+    value of ``eps_fraction`` for the variants it does not apply to.
     """
     eps = config['passivity.eps']
-    if config['passivity.eps_rule'] == 'pid':
-        margin = max(float(pid.passivity['bound']), 0.0)
-        eps = max(eps, config['passivity.eps_fraction'] * margin)
+    if config['passivity.eps_rule'] in ('pid', 'predicted'):
+        eps = _pid_scaled_eps(config, pid, config['passivity.eps_fraction'])
         say(f'eps: {eps:.4g} = max(passivity.eps, {config["passivity.eps_fraction"]:g} x the PID margin '
-            f'{margin:.4g})')
+            f'{max(float(pid.passivity["bound"]), 0.0):.4g})')
     report['eps'] = {'rule': config['passivity.eps_rule'], 'value': float(eps)}
     return eps
+
+
+def _lines_below_the_loop_band(data, model):
+    """Why the prediction cannot judge eps on this record ('' when it can).
+
+    eps acts on Re C over all of [0, pi], and what it costs or buys shows up around the closed
+    loop's band, up to M_r's fastest pole. A probe whose lines stop below twice that (the paper's
+    ten lines end at 10 rad/s, M_r1's pole is 20 rad/s) leaves the model there to extrapolation:
+    on test/test_flexible_plant.py's strip it ranked the candidates wrongly (predicted 0.065 /
+    0.027 / 0.057 / 0.102 for fractions 0.5 / 1 / 2 / 4, true 0.036 / 0.043 / 0.066 / 0.084).
+    A record that names no lines is taken as it is.
+    """
+    meta = data.meta if isinstance(data.meta, dict) else json.loads(data.meta or '{}')
+    lines = (meta.get('excitation') or {}).get('frequencies_rad_s')
+    if not lines:
+        return ''
+    fastest = float(np.max(np.abs(np.roots(model.den))))
+    if max(lines) >= 2.0 * fastest:
+        return ''
+    return (f"the probe's lines stop at {max(lines):.3g} rad/s, below twice M_r's fastest pole "
+            f'({fastest:.3g} rad/s)')
+
+
+def _pid_scaled_eps(config, pid, fraction):
+    return max(config['passivity.eps'], fraction * max(float(pid.passivity['bound']), 0.0))
+
+
+def _train_ifir_by_prediction(data, model, pid, gram, fit_gram, config, stage_times, cond, ridge, report, say):
+    """The passive iFIR whose eps, among ``passivity.eps_fractions`` of the PID margin, the probe data
+    predict to track a step best (``prediction``: the plant model from this record, a step of the
+    record's rms output on every channel, the controller at its rate with the runtime's timing).
+
+    A larger eps holds Re C up over all of [0, pi]: damping where the data say little, at the price
+    of fit where they say much; which side wins depends on the plant, so the data decide.
+    """
+    fractions = list(config['passivity.eps_fractions'])
+    if not 1 <= len(fractions) <= MAX_EPS_CANDIDATES:
+        raise InputError('passivity.eps_fractions', f'needs 1 to {MAX_EPS_CANDIDATES} fractions, got '
+                                                    f'{len(fractions)}')
+    short = _lines_below_the_loop_band(data, model)
+    if short:
+        eps = _pid_scaled_eps(config, pid, config['passivity.eps_fraction'])
+        report['eps'] = {'rule': 'predicted', 'value': float(eps), 'fallback': f'pid ({short})'}
+        say(f'eps: {eps:.4g} by the pid rule: {short}')
+        return _train_ifir('ifir', gram, fit_gram, config, True, eps, stage_times, cond, ridge, say)
+    t0 = time.perf_counter()
+    plant = prediction.line_corrected_plant(data)
+    amplitude = np.sqrt(np.mean(np.asarray(data.y, float) ** 2, axis=0))
+    tried, best = [], None
+    for eps in sorted({_pid_scaled_eps(config, pid, f) for f in fractions}):
+        try:
+            spec = _train_ifir('ifir', gram, fit_gram, config, True, eps, stage_times, cond, ridge, say)
+        except SynthesisError as exc:
+            say(f'eps {eps:.4g}: {exc}')
+            tried.append({'eps': float(eps), 'predicted_step_nrmse': None})
+            continue
+        score = prediction.predicted_step_nrmse(plant, spec, model, amplitude)
+        tried.append({'eps': float(eps), 'predicted_step_nrmse': score if np.isfinite(score) else None})
+        say(f'eps {eps:.4g}: predicted step NRMSE {score:.4g}')
+        if best is None or score < best[0]:
+            best = (score, eps, spec)
+    if best is None:
+        raise SynthesisError('ifir: no eps candidate gave a certified passive controller '
+                             f'(passivity.eps_fractions {fractions})')
+    score, eps, spec = best
+    seconds = time.perf_counter() - t0
+    report['eps'] = {'rule': 'predicted', 'value': float(eps), 'candidates': tried,
+                     'seconds': round(seconds, 4)}
+    spec.training['eps_selection_seconds'] = round(seconds, 4)
+    say(f'eps: {eps:.4g} (the lowest predicted step NRMSE, {score:.4g}, of {len(tried)} candidates; '
+        f'{seconds:.2f} s)')
+    return spec
 
 
 def _prepare(data, config, model, ts, say):

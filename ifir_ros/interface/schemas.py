@@ -332,9 +332,14 @@ TRAINER_SCHEMA = Schema('trainer', (
     Param('reference_model.den', 'double[]', [0.05, 1.0], 'tf denominator, highest power first'),
     Param('passivity.enforce', 'bool', True, "apply Theorem 1's constraints"),
     Param('passivity.eps', 'double', 1e-4, "Theorem 1's epsilon (margin on the sampled F)", min=0.0),
-    Param('passivity.eps_rule', 'string', 'pid', "fixed: eps as given; pid: eps = max(eps, eps_fraction * "
-          "the VRFT PID's certified min eig F), a margin in the plant's own units", choices=('fixed', 'pid')),
+    Param('passivity.eps_rule', 'string', 'predicted', "fixed: eps as given; pid: eps = max(eps, eps_fraction * "
+          "the VRFT PID's certified min eig F), a margin in the plant's own units; predicted: of "
+          "eps_fractions of that margin, the one whose passive iFIR the probe data predict to track a "
+          "step best", choices=('fixed', 'pid', 'predicted')),
     Param('passivity.eps_fraction', 'double', 0.5, 'eps_rule pid: fraction of the PID margin', min=0.0),
+    Param('passivity.eps_fractions', 'double[]', [0.5, 1.0, 2.0, 4.0],
+          'eps_rule predicted: the candidate fractions of the PID margin (1 to 16; each costs a synthesis)',
+          min=0.0),
     Param('passivity.grid_M', 'int', 1000, "Theorem 1's M: initial sampled grid on [0, pi]", min=2,
           max=1 << 16),
     Param('passivity.rho0', 'double', 1e3, "Theorem 1's rho0: bound on ||H_0||", min=1.0),

@@ -223,6 +223,9 @@ def simulated_cartesian(compare_exchange):
             stages = ', '.join(f'{k} {tm[k]:.4f}' for k in ('resample', 'virtual_error', 'gram', 'solve', 'cuts',
                                                             'certificate') if k in tm)
             print(f'{setup.name} ({label}): total {report["seconds"]:.3f} s | {stages}')
+            if 'eps_selection_seconds' in report:
+                print(f'    eps by the predicted rule: {report["eps_selection_seconds"]:.3f} s for every '
+                      'candidate synthesis and predicted step (the total above is the chosen one)')
             print(f'    status {report["status"]}, solver {report["solver"]}, rounds {report["rounds"]}, '
                   f'cost {report["objective"]:.8g}')
 

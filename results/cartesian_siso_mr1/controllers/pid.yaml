@@ -1,9 +1,9 @@
 kind: pid
 ts: 0.001
 nc: 3
-kp: [[119.14845210648669, 0.0, 0.0], [0.0, 83.52744344287058, 0.0], [0.0, 0.0, 83.83743722822149]]
-ki: [[2931.5838731646554, 0.0, 0.0], [0.0, 751.3996674214362, 0.0], [0.0, 0.0, 763.494306560297]]
-kd: [[0.5668950493464082, 0.0, 0.0], [0.0, 0.34019553895472915, 0.0], [0.0, 0.0, 0.2955892935913677]]
+kp: [[119.14845210648664, 0.0, 0.0], [0.0, 83.52744344287058, 0.0], [0.0, 0.0, 83.83743722822155]]
+ki: [[2931.5838731646586, 0.0, 0.0], [0.0, 751.3996674214383, 0.0], [0.0, 0.0, 763.4943065602998]]
+kd: [[0.5668950493464102, 0.0, 0.0], [0.0, 0.34019553895472987, 0.0], [0.0, 0.0, 0.2955892935913688]]
 derivative_filter_tau: 0.0
 reference_model:
   kind: first_order
@@ -14,34 +14,34 @@ passivity:
   bound: 167.05488688574115
   grid: 0
 training:
-  seconds: 0.0218
+  seconds: 0.0231
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.007
+    seconds: 0.0063
     solver: pid_vrft
-    objective: 11.575906571825389
+    objective: 11.575906571825387
     fit_ts: 0.005
     timings:
-      resample: 0.00125
-      virtual_error: 0.0043
-      solve: 0.00141
+      resample: 0.00095
+      virtual_error: 0.00377
+      solve: 0.00159
   - samples: 11994
-    seconds: 0.0071
+    seconds: 0.008
     solver: pid_vrft
-    objective: 1.2123681058745965
+    objective: 1.212368105874596
     fit_ts: 0.005
     timings:
-      resample: 0.00108
-      virtual_error: 0.00461
-      solve: 0.00141
+      resample: 0.00112
+      virtual_error: 0.00503
+      solve: 0.00181
   - samples: 11994
-    seconds: 0.0077
+    seconds: 0.0088
     solver: pid_vrft
-    objective: 3.784511659462123
+    objective: 3.784511659462118
     fit_ts: 0.005
     timings:
-      resample: 0.00113
-      virtual_error: 0.00518
-      solve: 0.00138
+      resample: 0.00187
+      virtual_error: 0.00547
+      solve: 0.00143

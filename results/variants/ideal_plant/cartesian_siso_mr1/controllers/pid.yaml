@@ -1,9 +1,9 @@
 kind: pid
 ts: 0.001
 nc: 3
-kp: [[123.13390561510828, 0.0, 0.0], [0.0, 83.69806321003558, 0.0], [0.0, 0.0, 86.34695102377242]]
-ki: [[2964.7300764655924, 0.0, 0.0], [0.0, 831.5843183816154, 0.0], [0.0, 0.0, 776.9760851299122]]
-kd: [[0.3832507654877254, 0.0, 0.0], [0.0, 0.17454651252677086, 0.0], [0.0, 0.0, 0.13092953973813742]]
+kp: [[123.13390561510826, 0.0, 0.0], [0.0, 83.69806321003558, 0.0], [0.0, 0.0, 86.34695102377239]]
+ki: [[2964.7300764655915, 0.0, 0.0], [0.0, 831.5843183816154, 0.0], [0.0, 0.0, 776.9760851299131]]
+kd: [[0.38325076548772596, 0.0, 0.0], [0.0, 0.17454651252677086, 0.0], [0.0, 0.0, 0.13092953973813773]]
 derivative_filter_tau: 0.0
 reference_model:
   kind: first_order
@@ -14,34 +14,34 @@ passivity:
   bound: 167.39612642007117
   grid: 0
 training:
-  seconds: 0.0207
+  seconds: 0.0236
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0068
+    seconds: 0.009
     solver: pid_vrft
     objective: 11.295383805305727
     fit_ts: 0.005
     timings:
-      resample: 0.00112
-      virtual_error: 0.00422
-      solve: 0.00143
+      resample: 0.00125
+      virtual_error: 0.00611
+      solve: 0.00165
   - samples: 11994
-    seconds: 0.007
+    seconds: 0.0087
     solver: pid_vrft
     objective: 1.1903921924322352
     fit_ts: 0.005
     timings:
-      resample: 0.00116
-      virtual_error: 0.00448
-      solve: 0.00137
+      resample: 0.00124
+      virtual_error: 0.00556
+      solve: 0.00194
   - samples: 11994
-    seconds: 0.0069
+    seconds: 0.0059
     solver: pid_vrft
     objective: 3.6140796627734653
     fit_ts: 0.005
     timings:
-      resample: 0.00118
-      virtual_error: 0.00428
-      solve: 0.0014
+      resample: 0.00107
+      virtual_error: 0.00327
+      solve: 0.00152

@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.006
+  seconds: 0.0097
   solver: pid_vrft
   objective: 0.16737839644446256
   fit_ts: 0.005
   timings:
-    resample: 0.00243
-    virtual_error: 0.00138
-    solve: 0.00215
+    resample: 0.00201
+    virtual_error: 0.00128
+    solve: 0.00637

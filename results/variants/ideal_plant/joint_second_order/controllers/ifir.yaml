@@ -139,16 +139,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.4013
+  seconds: 0.5258
   solver: daqp/dual
   status: certified
   objective: 0.13816072834090412
   rounds: 11
   gram_condition: 301624757.45324826
   timings:
-    resample: 0.00231
-    virtual_error: 0.00155
-    gram: 0.02317
-    solve: 0.11794
-    cuts: 0.07957
-    certificate: 0.17675
+    resample: 0.0019
+    virtual_error: 0.00208
+    gram: 0.02315
+    solve: 0.13776
+    cuts: 0.10347
+    certificate: 0.25741
+  eps_selection_seconds: 1.4624

@@ -139,15 +139,15 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0373
+  seconds: 0.0378
   solver: cholesky
   status: unconstrained
   objective: 0.020779455996704662
   rounds: 1
   gram_condition: 301624757.45324826
   timings:
-    resample: 0.00231
-    virtual_error: 0.00155
-    gram: 0.02317
+    resample: 0.0019
+    virtual_error: 0.00208
+    gram: 0.02315
     solve: 0.00577
-    certificate: 0.00446
+    certificate: 0.00486

@@ -1,8 +1,8 @@
 kind: pid
 ts: 0.001
 nc: 3
-kp: [[197.90123022395778, 0.0, 0.0], [0.0, 88.18280639242569, 0.0], [0.0, 0.0, 106.27587585106046]]
-ki: [[1469.3199190993146, 0.0, 0.0], [0.0, 482.6917409651372, 0.0], [0.0, 0.0, 462.28880229912085]]
+kp: [[197.90123022395787, 0.0, 0.0], [0.0, 88.18280639242569, 0.0], [0.0, 0.0, 106.2758758510606]]
+ki: [[1469.3199190993153, 0.0, 0.0], [0.0, 482.6917409651377, 0.0], [0.0, 0.0, 462.2888022991214]]
 kd: [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
 derivative_filter_tau: 0.0
 reference_model:
@@ -14,34 +14,34 @@ passivity:
   bound: 176.36561278485138
   grid: 0
 training:
-  seconds: 0.0314
+  seconds: 0.0246
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0097
+    seconds: 0.0089
     solver: pid_vrft
-    objective: 9.062585944061711
+    objective: 9.062585944061723
     fit_ts: 0.005
     timings:
-      resample: 0.00135
-      virtual_error: 0.00575
-      solve: 0.00259
+      resample: 0.00116
+      virtual_error: 0.00567
+      solve: 0.00207
   - samples: 11994
-    seconds: 0.014
+    seconds: 0.0078
     solver: pid_vrft
-    objective: 1.464276570137802
+    objective: 1.4642765701378018
     fit_ts: 0.005
     timings:
-      resample: 0.00268
-      virtual_error: 0.00849
-      solve: 0.00287
+      resample: 0.00108
+      virtual_error: 0.00479
+      solve: 0.00189
   - samples: 11994
-    seconds: 0.0077
+    seconds: 0.0079
     solver: pid_vrft
     objective: 2.891920646352724
     fit_ts: 0.005
     timings:
-      resample: 0.00113
-      virtual_error: 0.00502
-      solve: 0.00154
+      resample: 0.00101
+      virtual_error: 0.00506
+      solve: 0.00186

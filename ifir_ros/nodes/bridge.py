@@ -17,8 +17,8 @@ timing is degraded or commands were dropped in it, else OK (`ifir_ros.nodes.brid
 key per value: ticks, commands, ``dropped.<reason>``, error, simulated time, real-time factor and,
 in realtime, per-window p50/p99/max of the tick period error, the command inter-arrival error and
 the state-publish -> command-arrival latency [s], and ``overruns`` / ``skipped_ticks``: the times
-the bridge itself woke more than half a command timeout late (its host paused it) and the ticks it
-skipped then instead of racing through them (a real control box does not pause with the
+the bridge itself woke more than half a command timeout (at most 0.1 s) late (its host paused it)
+and the ticks it skipped then instead of racing through them (a real control box does not pause with the
 controller's PC, so that pause is not charged to the controller as communication loss).
 
 Time: ``realtime`` paces the ticks to the monotonic wall clock and stamps every message with the
@@ -55,6 +55,9 @@ __all__ = ['BridgeNode', 'rotation_to_quaternion', 'main']
 
 _DIAG_PERIOD = 1.0      # [s] wall time between diagnostics
 _REPUBLISH = 0.5        # [s] lockstep: re-send the waiting state so a late controller gets it
+# [s] realtime: the longest lateness the bridge catches up by racing through ticks; beyond it (or
+# beyond half the command timeout, whichever is less) the bridge was paused itself (_spin_realtime).
+_MAX_RACE = 0.1
 _SLEEP_MARGIN = 3e-4    # [s] realtime: stop spinning this long before a tick, then sleep exactly
 _SLOW_TICKS = 33        # /joint_states and current_pose every 33rd tick: franka_ros2's 30 Hz copy
 
@@ -345,12 +348,13 @@ def _spin_realtime(node, executor):
         _wait_until(node, executor, deadline)
         now = time.monotonic()
         late = now - deadline
-        if late > 0.5 * node.core.command_timeout:
+        if late > min(_MAX_RACE, 0.5 * node.core.command_timeout):
             # The simulated robot itself slept through this (its host paused: SIGSTOP, a
             # hypervisor stall). An FR3's control box does not pause with the controller's PC, and
             # racing through the missed ticks would charge the pause to the controller, whose
-            # commands cannot arrive during the race; so the ticks are skipped and counted. A
-            # pause of the controller alone still finds the robot on time and aborts.
+            # commands cannot arrive during the race, and would run the held command open loop for
+            # as long; so the ticks are skipped and counted. A pause of the controller alone still
+            # finds the robot on time and aborts.
             node.overruns += 1
             node.skipped_ticks += int(late / SIM_DT)
             deadline = now

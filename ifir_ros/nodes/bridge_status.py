@@ -74,7 +74,7 @@ def diagnostic_level(values, error, dropped_in_window, command_period, realtime,
     """(level, message) of the bridge status: ERROR while aborted, then WARN, then OK.
 
     ``overruns_in_window``: times in the window the bridge woke more than half a command timeout
-    late (its host paused) and skipped the ticks it missed; degraded timing (WARN).
+    (at most 0.1 s) late (its host paused) and skipped the ticks it missed; degraded timing (WARN).
     """
     if error:
         return DiagnosticStatus.ERROR, f'aborted: {error} (call ~/recover)'

@@ -390,15 +390,17 @@ def test_a_host_pause_skips_ticks_and_a_controller_pause_still_aborts(tmp_path):
         assert s.graph.spin_until(lambda: len(s.rec.commands) > 50, 40)
         assert s.track(0.3)
         n_errors, n_diags = len(s.errors), len(bridge_diags())
-        t_stop = time.monotonic()
         for proc in (controller, bridge):
             proc.send_signal(signal.SIGSTOP)
         for proc in (controller, bridge):
             wait_stopped(proc)
-        time.sleep(max(0.0, t_stop + pause - time.monotonic()))
+        # Both are stopped from here at the latest (a loaded machine may deliver the signal late,
+        # so the time it was sent is no bound): the bridge's pause lasts at least until SIGCONT.
+        t_stopped = time.monotonic()
+        time.sleep(pause)
+        paused = time.monotonic() - t_stopped
         for proc in (bridge, controller):
             proc.send_signal(signal.SIGCONT)
-        paused = time.monotonic() - t_stop
         assert s.drive(0.3, 10.0, until=lambda: any(
             int(d['overruns']) >= 1 for d in bridge_diags()[n_diags:]))
         s.drive(0.3, 1.0)
@@ -413,9 +415,11 @@ def test_a_host_pause_skips_ticks_and_a_controller_pause_still_aborts(tmp_path):
     finally:
         s.close()
     _no_traceback(s, 'bridge', 'controller')
-    print(f'host paused {paused * 1e3:.1f} ms: bridge skipped {skipped} ticks; errors {host_pause_errors}')
+    print(f'host paused at least {paused * 1e3:.1f} ms: bridge skipped {skipped} ticks; errors '
+          f'{host_pause_errors}')
     assert host_pause_errors == []
-    assert skipped >= round(pause * 1000) - 2
+    # The bridge wakes at least the pause late, less the part of a tick it was still asleep for.
+    assert skipped >= int(paused * 1000) - 2
 
 
 # -- 3. realtime probing: rolls off the control path; an abort makes the record invalid ----------

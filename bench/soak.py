@@ -224,8 +224,8 @@ def report(duration, changes, hist, states, ctrl_diag, bridge_diag, aborts, publ
     ok['no lost messages'] = (gaps == 0 and published == received
                               and dropped.get('dropped.wrong_length') == '0'
                               and dropped.get('dropped.non_finite') == '0')
-    print(f"  bridge's own pauses (woke more than half a command timeout late; ticks skipped, not "
-          f"charged to the controller): {bridge_diag.get('overruns', '?')}, "
+    print(f"  bridge's own pauses (woke later than half the command timeout or 0.1 s; ticks "
+          f"skipped, not charged to the controller): {bridge_diag.get('overruns', '?')}, "
           f"{bridge_diag.get('skipped_ticks', '?')} ticks")
     print(f'  lost: {gaps} of {sent} joint states at a third subscriber; commands '
           f'published {published}, received by the bridge {received} (lost {published - received});'

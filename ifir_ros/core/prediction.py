@@ -17,7 +17,6 @@ PID every tick (its gains are rate-free). The NRMSE is taken against y* = M_r(r)
 does.
 """
 from dataclasses import dataclass, replace
-import json
 
 import numpy as np
 
@@ -137,8 +136,7 @@ def line_response(data):
     (w, P) : ((K,) ndarray [rad/s], (K, nc, nc) complex ndarray), or None when the meta names no
     periodic excitation or a segment holds fewer than ``MIN_PERIODS`` periods of steady data.
     """
-    meta = data.meta if isinstance(data.meta, dict) else json.loads(data.meta or '{}')
-    exc = meta.get('excitation') or {}
+    exc = data.meta.get('excitation') or {}
     w, period = exc.get('frequencies_rad_s'), exc.get('period_s')
     if not w or not period:
         return None
@@ -328,6 +326,6 @@ def predicted_step_nrmse(plant, spec, model, amplitude):
     n = int(round(STEP_DURATION / plant.ts)) + 1
     r = np.zeros((n, plant.nc))
     r[int(round(STEP_T0 / plant.ts)):] = np.broadcast_to(np.asarray(amplitude, float), (plant.nc,))
-    y = simulate_closed_loop(plant, spec, r)
-    return float('inf') if y is None else float(nrmse(y, model.simulate(r, plant.ts)))
+    value = predict_nrmse(plant, {'spec': spec}, {'step': r}, model)['step']['spec']
+    return float('inf') if value is None else value
 

@@ -5,7 +5,6 @@ prefilter, Gram matrix by correlations, constrained solve, certificate. The PID 
 the same data at its own rate (1 kHz in the joint experiment).
 """
 from dataclasses import dataclass, field
-import json
 import time
 
 import numpy as np
@@ -106,8 +105,8 @@ def _train(data, config, progress=None):
         variants.append(('ifir_unconstrained', False))
     for name, passive in variants:
         if passive and config['passivity.eps_rule'] == 'predicted':
-            result.specs[name] = _train_ifir_by_prediction(data, model, pid, gram, fit_gram, config, stage_times,
-                                                           cond, ridge, result.report, say)
+            result.specs[name] = _train_ifir_by_prediction(data, model, pid, eps, gram, fit_gram, config,
+                                                           stage_times, cond, ridge, result.report, say)
         else:
             result.specs[name] = _train_ifir(name, gram, fit_gram, config, passive, eps, stage_times, cond,
                                              ridge, say)
@@ -130,6 +129,7 @@ def _epsilon(config, pid, report, say):
     eps = config['passivity.eps']
     if config['passivity.eps_rule'] in ('pid', 'predicted'):
         eps = _pid_scaled_eps(config, pid, config['passivity.eps_fraction'])
+    if config['passivity.eps_rule'] == 'pid':
         say(f'eps: {eps:.4g} = max(passivity.eps, {config["passivity.eps_fraction"]:g} x the PID margin '
             f'{max(float(pid.passivity["bound"]), 0.0):.4g})')
     report['eps'] = {'rule': config['passivity.eps_rule'], 'value': float(eps)}
@@ -146,8 +146,7 @@ def _lines_below_the_loop_band(data, model):
     0.027 / 0.057 / 0.102 for fractions 0.5 / 1 / 2 / 4, true 0.036 / 0.043 / 0.066 / 0.084).
     A record that names no lines is taken as it is.
     """
-    meta = data.meta if isinstance(data.meta, dict) else json.loads(data.meta or '{}')
-    lines = (meta.get('excitation') or {}).get('frequencies_rad_s')
+    lines = (data.meta.get('excitation') or {}).get('frequencies_rad_s')
     if not lines:
         return ''
     fastest = float(np.max(np.abs(np.roots(model.den))))
@@ -161,13 +160,15 @@ def _pid_scaled_eps(config, pid, fraction):
     return max(config['passivity.eps'], fraction * max(float(pid.passivity['bound']), 0.0))
 
 
-def _train_ifir_by_prediction(data, model, pid, gram, fit_gram, config, stage_times, cond, ridge, report, say):
+def _train_ifir_by_prediction(data, model, pid, pid_rule_eps, gram, fit_gram, config, stage_times, cond, ridge,
+                              report, say):
     """The passive iFIR whose eps, among ``passivity.eps_fractions`` of the PID margin, the probe data
     predict to track a step best (``prediction``: the plant model from this record, a step of the
     record's rms output on every channel, the controller at its rate with the runtime's timing).
 
     A larger eps holds Re C up over all of [0, pi]: damping where the data say little, at the price
-    of fit where they say much; which side wins depends on the plant, so the data decide.
+    of fit where they say much; which side wins depends on the plant, so the data decide. Where the
+    probe cannot judge it, ``pid_rule_eps`` (``_epsilon``'s, from ``eps_fraction``) is used.
     """
     fractions = list(config['passivity.eps_fractions'])
     if not 1 <= len(fractions) <= MAX_EPS_CANDIDATES:
@@ -175,10 +176,9 @@ def _train_ifir_by_prediction(data, model, pid, gram, fit_gram, config, stage_ti
                                                     f'{len(fractions)}')
     short = _lines_below_the_loop_band(data, model)
     if short:
-        eps = _pid_scaled_eps(config, pid, config['passivity.eps_fraction'])
-        report['eps'] = {'rule': 'predicted', 'value': float(eps), 'fallback': f'pid ({short})'}
-        say(f'eps: {eps:.4g} by the pid rule: {short}')
-        return _train_ifir('ifir', gram, fit_gram, config, True, eps, stage_times, cond, ridge, say)
+        report['eps'] = {'rule': 'predicted', 'value': float(pid_rule_eps), 'fallback': f'pid ({short})'}
+        say(f'eps: {pid_rule_eps:.4g} by the pid rule: {short}')
+        return _train_ifir('ifir', gram, fit_gram, config, True, pid_rule_eps, stage_times, cond, ridge, say)
     t0 = time.perf_counter()
     plant = prediction.line_corrected_plant(data)
     amplitude = np.sqrt(np.mean(np.asarray(data.y, float) ** 2, axis=0))
@@ -237,8 +237,7 @@ class _Prepared:
 
 def _period_samples(data, ts):
     """Samples per period of the probe excitation at ts (period IV needs a whole number)."""
-    meta = data.meta if isinstance(data.meta, dict) else json.loads(data.meta or '{}')
-    period = (meta.get('excitation') or {}).get('period_s')
+    period = (data.meta.get('excitation') or {}).get('period_s')
     if not period:
         raise InputError('vrft.iv', "'period' needs a periodic excitation: the data's meta has no "
                                     'excitation.period_s')

@@ -55,7 +55,7 @@ def open_loop_estimate(outcome):
     over whole periods of the first segment; frequencies with less than one period there are left
     out."""
     data = outcome.data
-    meta = data.meta if isinstance(data.meta, dict) else json.loads(data.meta or '{}')
+    meta = data.meta
     exc = meta.get('excitation', {})
     ws = np.asarray(exc.get('frequencies_rad_s') or np.linspace(1, 10, 10), float)
     segments = list(data.segments) if data.segments is not None else [0]
@@ -148,7 +148,7 @@ def prediction_lines(res):
 
 
 def exp_band(data):
-    meta = data.meta if isinstance(data.meta, dict) else json.loads(data.meta or '{}')
+    meta = data.meta
     exc = meta.get('excitation', {})
     if 'w_min' in exc:
         design = exc.get('design', 'paper')

@@ -5,8 +5,8 @@ tests and the graph benchmarks all use it).
 Each node runs as ``python -m ifir_ros.nodes.<name> --ros-args --params-file FILE -r __node:=<name>``
 in the environment of `graph_env` (localhost-only discovery by default), in its own session so a
 Ctrl-C at the terminal reaches the supervisor, which forwards it, and under normal scheduling
-whatever the supervisor's own (a node raises itself to its ``realtime_priority``). Stopping sends SIGINT (the nodes
-shut down cleanly) and SIGKILLs what is still running after the grace period.
+whatever the supervisor's own (a node raises itself to its ``realtime_priority``). Stopping sends
+SIGINT (the nodes shut down cleanly) and SIGKILLs what is still running after the grace period.
 """
 import itertools
 import os

@@ -18,8 +18,8 @@ key per value: ticks, commands, ``dropped.<reason>``, error, simulated time, rea
 in realtime, per-window p50/p99/max of the tick period error, the command inter-arrival error and
 the state-publish -> command-arrival latency [s], and ``overruns`` / ``skipped_ticks``: the times
 the bridge itself woke more than half a command timeout (at most 0.1 s) late (its host paused it)
-and the ticks it skipped then instead of racing through them (a real control box does not pause with the
-controller's PC, so that pause is not charged to the controller as communication loss).
+and the ticks it skipped then instead of racing through them (a real control box does not pause
+with the controller's PC, so that pause is not charged to the controller as communication loss).
 
 Time: ``realtime`` paces the ticks to the monotonic wall clock and stamps every message with the
 node's clock (wall time, as a robot driver does), with no ``/clock``; ``lockstep`` advances
@@ -152,8 +152,8 @@ class BridgeNode(Node):
                       'command_jitter': WindowStats('command_jitter'),
                       'latency': WindowStats('latency')}
         self._last_tick_wall = None
-        # Realtime: times the bridge itself woke more than half a command timeout late and the
-        # ticks it skipped then (see _spin_realtime).
+        # Realtime: times the bridge itself was paused (woke later than _spin_realtime lets it
+        # race) and the ticks it skipped then.
         self.overruns = 0
         self.skipped_ticks = 0
         self._overruns_before = 0

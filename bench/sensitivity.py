@@ -152,6 +152,8 @@ def main(argv=None):
     parser.add_argument('--params', default='', help='comma-separated parameters to vary (default: all)')
     parser.add_argument('--save', default=None, help='also write DIR/sensitivity_<experiment>.txt')
     args = parser.parse_args(argv)
+    if args.save:
+        os.makedirs(args.save, exist_ok=True)     # before the runs, not after them
     document = load_plant_document()
     values, ranges = document['plant']['values'], document['plant']['ranges']
     only = [p for p in args.params.split(',') if p]

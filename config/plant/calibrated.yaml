@@ -20,7 +20,7 @@ plant:
     - 0.0
     - 0.0
     - 0.0
-    strip_width: 0.2
+    strip_width: 0.3
     strip_thickness: 0.002
     strip_damping_ratio: 0.01
     strip_mount: end
@@ -76,28 +76,37 @@ plant:
     target: the paper's PID NRMSE only (joint rows searched, Cartesian rows checked)
     searched:
       strip_width:
+      - 0.02
       - 0.05
-      - 0.12
+      - 0.1
+      - 0.15
       - 0.2
+      - 0.25
+      - 0.3
       strip_thickness:
       - 0.002
       - 0.003
+      - 0.004
+      - 0.005
+      - 0.006
+      - 0.008
+      - 0.01
     joint:
     - experiment: joint_nominal
       profile: step
-      pid: 0.0826
+      pid: 0.0929
       paper_pid: 0.156
-      deviation: -0.4706
+      deviation: -0.4042
     - experiment: joint_dynamics_change
       profile: step
-      pid: 0.0465
+      pid: 0.0506
       paper_pid: 0.146
-      deviation: -0.6818
+      deviation: -0.6534
     - experiment: joint_retrained
       profile: step
-      pid: 0.0239
+      pid: 0.0281
       paper_pid: 0.093
-      deviation: -0.7428
+      deviation: -0.6979
     cartesian:
     - experiment: cartesian_siso_mr1
       profile: random
@@ -131,6 +140,34 @@ plant:
       deviation: -0.1913
     grid:
     - point:
+        strip_width: 0.02
+        strip_thickness: 0.002
+      worst_joint_deviation: 0.9273
+    - point:
+        strip_width: 0.02
+        strip_thickness: 0.003
+      worst_joint_deviation: 0.9222
+    - point:
+        strip_width: 0.02
+        strip_thickness: 0.004
+      worst_joint_deviation: 0.941
+    - point:
+        strip_width: 0.02
+        strip_thickness: 0.005
+      worst_joint_deviation: 0.9378
+    - point:
+        strip_width: 0.02
+        strip_thickness: 0.006
+      worst_joint_deviation: 0.9292
+    - point:
+        strip_width: 0.02
+        strip_thickness: 0.008
+      worst_joint_deviation: 0.9074
+    - point:
+        strip_width: 0.02
+        strip_thickness: 0.01
+      worst_joint_deviation: 0.8845
+    - point:
         strip_width: 0.05
         strip_thickness: 0.002
       worst_joint_deviation: 0.8569
@@ -139,13 +176,81 @@ plant:
         strip_thickness: 0.003
       worst_joint_deviation: 0.8433
     - point:
-        strip_width: 0.12
-        strip_thickness: 0.002
-      worst_joint_deviation: 0.789
+        strip_width: 0.05
+        strip_thickness: 0.004
+      worst_joint_deviation: 0.85
     - point:
-        strip_width: 0.12
+        strip_width: 0.05
+        strip_thickness: 0.005
+      worst_joint_deviation: 0.8559
+    - point:
+        strip_width: 0.05
+        strip_thickness: 0.006
+      worst_joint_deviation: 0.8605
+    - point:
+        strip_width: 0.05
+        strip_thickness: 0.008
+      worst_joint_deviation: 0.8673
+    - point:
+        strip_width: 0.05
+        strip_thickness: 0.01
+      worst_joint_deviation: 0.8719
+    - point:
+        strip_width: 0.1
+        strip_thickness: 0.002
+      worst_joint_deviation: 0.8024
+    - point:
+        strip_width: 0.1
         strip_thickness: 0.003
-      worst_joint_deviation: 0.8051
+      worst_joint_deviation: 0.8153
+    - point:
+        strip_width: 0.1
+        strip_thickness: 0.004
+      worst_joint_deviation: 0.8303
+    - point:
+        strip_width: 0.1
+        strip_thickness: 0.005
+      worst_joint_deviation: 0.8429
+    - point:
+        strip_width: 0.1
+        strip_thickness: 0.006
+      worst_joint_deviation: 0.8527
+    - point:
+        strip_width: 0.1
+        strip_thickness: 0.008
+      worst_joint_deviation: 0.8665
+    - point:
+        strip_width: 0.1
+        strip_thickness: 0.01
+      worst_joint_deviation: 0.8751
+    - point:
+        strip_width: 0.15
+        strip_thickness: 0.002
+      worst_joint_deviation: 0.7703
+    - point:
+        strip_width: 0.15
+        strip_thickness: 0.003
+      worst_joint_deviation: 0.7911
+    - point:
+        strip_width: 0.15
+        strip_thickness: 0.004
+      worst_joint_deviation: 0.8133
+    - point:
+        strip_width: 0.15
+        strip_thickness: 0.005
+      worst_joint_deviation: 0.8313
+    - point:
+        strip_width: 0.15
+        strip_thickness: 0.006
+      worst_joint_deviation: 0.846
+    - point:
+        strip_width: 0.15
+        strip_thickness: 0.008
+      worst_joint_deviation: 0.8667
+    - point:
+        strip_width: 0.15
+        strip_thickness: 0.01
+      worst_joint_deviation: 0.8767
     - point:
         strip_width: 0.2
         strip_thickness: 0.002
@@ -154,4 +259,80 @@ plant:
         strip_width: 0.2
         strip_thickness: 0.003
       worst_joint_deviation: 0.7708
+    - point:
+        strip_width: 0.2
+        strip_thickness: 0.004
+      worst_joint_deviation: 0.7989
+    - point:
+        strip_width: 0.2
+        strip_thickness: 0.005
+      worst_joint_deviation: 0.823
+    - point:
+        strip_width: 0.2
+        strip_thickness: 0.006
+      worst_joint_deviation: 0.8429
+    - point:
+        strip_width: 0.2
+        strip_thickness: 0.008
+      worst_joint_deviation: 0.8665
+    - point:
+        strip_width: 0.2
+        strip_thickness: 0.01
+      worst_joint_deviation: 0.8757
+    - point:
+        strip_width: 0.25
+        strip_thickness: 0.002
+      worst_joint_deviation: 0.7189
+    - point:
+        strip_width: 0.25
+        strip_thickness: 0.003
+      worst_joint_deviation: 0.7535
+    - point:
+        strip_width: 0.25
+        strip_thickness: 0.004
+      worst_joint_deviation: 0.7878
+    - point:
+        strip_width: 0.25
+        strip_thickness: 0.005
+      worst_joint_deviation: 0.8186
+    - point:
+        strip_width: 0.25
+        strip_thickness: 0.006
+      worst_joint_deviation: 0.841
+    - point:
+        strip_width: 0.25
+        strip_thickness: 0.008
+      worst_joint_deviation: 0.865
+    - point:
+        strip_width: 0.25
+        strip_thickness: 0.01
+      worst_joint_deviation: 0.8728
+    - point:
+        strip_width: 0.3
+        strip_thickness: 0.002
+      worst_joint_deviation: 0.6979
+    - point:
+        strip_width: 0.3
+        strip_thickness: 0.003
+      worst_joint_deviation: 0.7385
+    - point:
+        strip_width: 0.3
+        strip_thickness: 0.004
+      worst_joint_deviation: 0.7807
+    - point:
+        strip_width: 0.3
+        strip_thickness: 0.005
+      worst_joint_deviation: 0.8154
+    - point:
+        strip_width: 0.3
+        strip_thickness: 0.006
+      worst_joint_deviation: 0.8391
+    - point:
+        strip_width: 0.3
+        strip_thickness: 0.008
+      worst_joint_deviation: 0.8622
+    - point:
+        strip_width: 0.3
+        strip_thickness: 0.01
+      worst_joint_deviation: 0.8664
   command: ifir_calibrate

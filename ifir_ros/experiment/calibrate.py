@@ -6,11 +6,13 @@ joint row is closest to the paper's PID NRMSE wins. The Cartesian experiments ar
 the chosen plant as a check. The iFIR column is never evaluated here, so it stays a prediction.
 
 The plant's effects with a published or libfranka figure are fixed at it (:data:`FIXED`); the
-unknowns of the paper's wooden plate are searched on a coarse grid inside their plausible ranges
+unknowns of the paper's wooden plate are searched on a grid that spans their plausible ranges
 (:data:`SEARCH`). ``docs/plant.md`` gives each value's range and source.
 """
 import argparse
+from concurrent.futures import ProcessPoolExecutor
 import itertools
+import multiprocessing
 import os
 import sys
 import tempfile
@@ -44,10 +46,12 @@ FIXED = {
     'strip_damping_ratio': (0.01, (0.005, 0.02), 'wood 0.5-1 % (Wood Handbook), plus air and clamp '
                             'losses'),
 }
+# Each grid runs from one end of its range to the other, so that the fit cannot stop at the edge of
+# the grid inside the range.
 SEARCH = {
-    'strip_width': ((0.05, 0.12, 0.20), (0.02, 0.30), 'unknown (paper: "long plate"); a wooden plate '
+    'strip_width': ((0.02, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), (0.02, 0.30), 'unknown (paper: "long plate"); a wooden plate '
                     'on a 3 kg-payload arm: at 3 mm, 0.30 m wide weighs 0.65 kg'),
-    'strip_thickness': ((0.002, 0.003), (0.002, 0.010), 'unknown; the 100 cm plate\'s first mode is '
+    'strip_thickness': ((0.002, 0.003, 0.004, 0.005, 0.006, 0.008, 0.010), (0.002, 0.010), 'unknown; the 100 cm plate\'s first mode is '
                         '1.3 Hz at 2 mm, 2.0 Hz at 3 mm (f1 grows with the thickness)'),
 }
 
@@ -62,10 +66,13 @@ def candidate_values(point):
 def pid_rows(name, values, cache, work, say):
     """[(experiment, profile, pid NRMSE, paper PID NRMSE)] of one experiment on a candidate plant."""
     from .run import load_setup, run_experiment, summary_rows
-    probe = load_setup(name)
-    profiles = [p for p in probe.exp['paper.profiles']]
-    overrides = [('bridge', 'plant', 'custom'), ('experiment', 'controllers', ['pid']),
-                 ('experiment', 'profiles', profiles), ('trainer', 'baselines', ['pid'])]
+    profiles = list(load_setup(name).exp['paper.profiles'])
+    # The paper's PID figures come from the paper's protocol, so the candidates run it too: its
+    # ten-line probe, whatever the experiments' default design. Another probe would put its own
+    # effect on the VRFT PID into the fitted plant.
+    overrides = [('bridge', 'plant', 'custom'), ('probe', 'design', 'paper'),
+                 ('experiment', 'controllers', ['pid']), ('experiment', 'profiles', profiles),
+                 ('trainer', 'baselines', ['pid'])]
     overrides += [('bridge', k, v) for k, v in values.items()]
     setup = load_setup(name, overrides)
     outcome = run_experiment(setup, os.path.join(work, name), say=lambda line: None, cache=cache)
@@ -74,8 +81,14 @@ def pid_rows(name, values, cache, work, say):
         paper = (row.get('paper') or {}).get('pid')
         if paper is not None:
             rows.append((name, row['profile'], row['nrmse']['pid'], paper))
-    say('  ' + '  '.join(f'{n}/{p}: {v:.3f} (paper {r:.3f})' for n, p, v, r in rows))
+    say(rows_text(rows))
     return rows
+
+
+def rows_text(rows):
+    """One log line of PID rows against the paper's."""
+    return '  ' + '  '.join(f'{n}/{p}: ' + (f'{v:.3f}' if v is not None else 'unstable') + f' (paper {r:.3f})'
+                            for n, p, v, r in rows)
 
 
 def worst_error(rows):
@@ -83,18 +96,32 @@ def worst_error(rows):
     return max((abs(v / r - 1.0) if v is not None else float('inf')) for _, _, v, r in rows)
 
 
-def search(grid, work, say):
-    """Evaluate every grid point on the joint rows; returns [(point, rows, worst error)]."""
+def _candidate(point, work):
+    """(point, joint rows, worst error) of one grid point; the body of one worker process."""
+    cache = {}      # joint_dynamics_change reuses joint_nominal's probe and PID
+    work = os.path.join(work, '_'.join(f'{k}={v:g}' for k, v in point.items()))
+    rows = [r for name in JOINT_EXPERIMENTS
+            for r in pid_rows(name, candidate_values(point), cache, work, lambda line: None)]
+    return point, rows, worst_error(rows)
+
+
+def search(grid, work, say, jobs=1):
+    """Evaluate every grid point on the joint rows; returns [(point, rows, worst error)] in grid order.
+
+    The candidates are independent deterministic runs, so ``jobs`` worker processes (spawned, so
+    that none inherits another's state) give the same fits as one.
+    """
     names = list(grid)
+    points = [dict(zip(names, combo)) for combo in itertools.product(*(grid[n] for n in names))]
     fits = []
-    for combo in itertools.product(*(grid[n] for n in names)):
-        point = dict(zip(names, combo))
-        say(f'candidate {len(fits) + 1}: ' + ', '.join(f'{k}={v:g}' for k, v in point.items()))
-        cache = {}
-        rows = [r for name in JOINT_EXPERIMENTS
-                for r in pid_rows(name, candidate_values(point), cache, work, say)]
-        fits.append((point, rows, worst_error(rows)))
-        say(f'  worst joint-row deviation {fits[-1][2]:.1%}')
+    context = multiprocessing.get_context('spawn')
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        for fit in pool.map(_candidate, points, [work] * len(points)):
+            fits.append(fit)
+            point, rows, error = fit
+            say(f'candidate {len(fits)}/{len(points)}: ' + ', '.join(f'{k}={v:g}' for k, v in point.items()))
+            say(rows_text(rows))
+            say(f'  worst joint-row deviation {error:.1%}')
     return fits
 
 
@@ -144,18 +171,22 @@ def build_parser():
     p.add_argument('--report', default=os.path.join('results', 'calibration.md'),
                    help='markdown report (default results/calibration.md)')
     p.add_argument('--no-cartesian', action='store_true', help='skip the Cartesian check')
+    p.add_argument('--jobs', type=int, default=1, help='candidates run at once, one process each (default 1)')
     return p
 
 
 def main(argv=None):
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error(f'--jobs must be at least 1, got {args.jobs}')
 
     def say(line):
         print(f'[ifir_calibrate] {line}', flush=True)
     t0 = time.perf_counter()
     try:
         with tempfile.TemporaryDirectory(prefix='ifir_calibrate_') as work:
-            fits = search({k: v[0] for k, v in SEARCH.items()}, work, say)
+            fits = search({k: v[0] for k, v in SEARCH.items()}, work, say, args.jobs)
             point, joint_rows, error = min(fits, key=lambda f: f[2])
             say(f'chosen: {point} (worst joint-row deviation {error:.1%})')
             cartesian_rows = []

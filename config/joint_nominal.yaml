@@ -58,7 +58,7 @@ experiment:
     bode: {frequencies: [1.0, 2.0, 4.0, 8.0, 12.0, 20.0, 30.0], amplitude: 1.0, periods: 3, settle: 1.0}
     paper: {profiles: [step], pid: [0.156], ifir: [0.092], improvement_pct: [41.0]}
     notes:
-      - "Strip: 30 x 3 mm beech (E 11.9 GPa, 720 kg/m^3), the example of fr3.md, wide face vertical; first mode 1.97 Hz (1.00 m) and 6.08 Hz (0.57 m) by Euler-Bernoulli, 10-segment hinge chain (-0.5 %)."
+      - "Strip under plant: ideal (the bridge parameters above): 30 x 3 mm beech (E 11.9 GPa, 720 kg/m^3), the example of fr3.md, wide face vertical; first mode 1.97 Hz (1.00 m) and 6.08 Hz (0.57 m) by Euler-Bernoulli, 10-segment hinge chain (-0.5 %). Under plant: calibrated the plate's width, thickness, damping and mount are those of config/plant/calibrated.yaml (the simulated plant line above)."
       - "Strip damping ratio 1 % (beech material damping 0.5-1 %); joint 7 friction, damping and armature from fr3.md."
       - "Measurement noise: white 0.0005 rad/s on dq (no official FR3 figure); libfranka's rate limiter on (its default)."
       - "PID: fitted on the same 200 Hz data as the iFIR and run at 1 kHz on full-rate measurements (pid.fit_ts)."

@@ -8,6 +8,8 @@ from scipy import signal as sps
 from .. import plots
 from ..core.hermitian import fir_hermitian
 from ..core.metrics import dft_gain_phase
+from ..interface.plant_file import PLANT_FILE
+from ..interface.schemas import plant_values
 from .run import bode_point
 
 NAMES = ('pid', 'ifir', 'ifir_unconstrained')
@@ -86,6 +88,7 @@ def write_report(outcome, out_dir):
              + f' at pose `{exp["eval.pose"]}`. Reference model: `{setup.trainer.reference_model}`. '
              f'iFIR order {setup.trainer["order"]} at {1 / setup.trainer["ts"]:g} Hz; PID at '
              f'{1 / setup.trainer.pid_ts:g} Hz. Configuration: `{os.path.basename(setup.path)}`.', '',
+             plant_line(setup), '',
              '## Results (simulation) and the paper', '',
              '| case | profile | PID | iFIR | iFIR unconstrained | improvement % | stable (PID / iFIR / unc.) '
              '| paper PID | paper iFIR | paper improvement % |', '|' + '---|' * 10]
@@ -119,6 +122,25 @@ def write_report(outcome, out_dir):
     with open(os.path.join(out_dir, 'report.md'), 'w') as f:
         f.write('\n'.join(lines))
     return res
+
+
+def plant_line(setup):
+    """The simulated plant as it ran: the ``plant`` choice applied to the bridge parameters."""
+    v = plant_values(setup.bridge)
+    origin = {'ideal': 'every effect off', 'custom': 'every value from its bridge parameter',
+              'calibrated': f'values of `{v["plant_file"] or os.path.join("config", PLANT_FILE)}`'}
+    k7 = v['joint_stiffness'][6]
+    effects = [f'command delay {v["delay_ticks"]} tick(s)',
+               f'torque loop {v["torque_bandwidth_hz"]:g} Hz' if v['torque_bandwidth_hz'] else 'ideal torque loop',
+               f'dq filter {v["dq_filter_hz"]:g} Hz' if v['dq_filter_hz'] else 'unfiltered dq',
+               f'dq noise {v["dq_noise_std"]:g} rad/s',
+               'Gaz friction on joint 7, Coulomb on the others' if v['friction'] == 'gaz' else 'Coulomb friction',
+               f'joint 7 stiffness {k7:g} Nm/rad' if k7 else 'rigid joints']
+    exp = setup.exp
+    if 'strip' in (exp['train.payload'], exp['eval.payload']):
+        effects.insert(0, f'plate {v["strip_width"]:g} m wide x {v["strip_thickness"] * 1e3:g} mm, damping ratio '
+                          f'{v["strip_damping_ratio"]:g}, clamped at its {v["strip_mount"]}')
+    return f'Simulated plant: `{v["plant"]}` ({origin[v["plant"]]}): ' + '; '.join(effects) + '.'
 
 
 def prediction_lines(res):

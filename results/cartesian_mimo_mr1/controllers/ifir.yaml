@@ -374,18 +374,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 2.3406
+  seconds: 2.3475
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 16.60041351124877
   rounds: 2
   gram_condition: 49836.94790735728
   timings:
-    resample: 0.00405
-    virtual_error: 0.00638
-    gram: 0.08934
-    solve: 1.949
-    cuts: 0.11207
-    certificate: 0.1798
+    resample: 0.00373
+    virtual_error: 0.00507
+    gram: 0.07696
+    solve: 1.95651
+    cuts: 0.12985
+    certificate: 0.17538
   objective_lower_bound: 16.59975676847405
-  eps_selection_seconds: 5.6102
+  eps_selection_seconds: 5.1494

@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0338
+  seconds: 0.0178
   solver: pid_vrft
   objective: 13.220581515819688
   fit_ts: 0.005
   timings:
-    resample: 0.0042
-    virtual_error: 0.00563
-    solve: 0.02397
+    resample: 0.00379
+    virtual_error: 0.005
+    solve: 0.00904

@@ -376,18 +376,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 2.4976
+  seconds: 2.4207
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 12.614412804736515
   rounds: 2
   gram_condition: 4014867.166537674
   timings:
-    resample: 0.00399
-    virtual_error: 0.00554
-    gram: 0.0823
-    solve: 1.77889
-    cuts: 0.13335
-    certificate: 0.49349
+    resample: 0.00494
+    virtual_error: 0.00906
+    gram: 0.0934
+    solve: 1.79748
+    cuts: 0.11484
+    certificate: 0.401
   objective_lower_bound: 12.613659596213129
-  eps_selection_seconds: 2.5279
+  eps_selection_seconds: 2.4767

@@ -25,6 +25,6 @@ training:
   objective: 23.55056242680462
   fit_ts: 0.005
   timings:
-    resample: 0.00436
-    virtual_error: 0.00545
-    solve: 0.00558
+    resample: 0.00393
+    virtual_error: 0.00605
+    solve: 0.00541

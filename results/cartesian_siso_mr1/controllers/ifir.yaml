@@ -512,52 +512,52 @@ passivity:
   bound: 161.9643511470359
   grid: 65536
 training:
-  seconds: 0.5508
+  seconds: 0.4479
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.2483
+    seconds: 0.1971
     solver: daqp/dual
     status: certified
     objective: 45.44948550877024
     rounds: 8
     gram_condition: 89839.02048672286
     timings:
-      resample: 0.00098
-      virtual_error: 0.00423
-      gram: 0.03175
-      solve: 0.14691
-      cuts: 0.0603
-      certificate: 0.00411
-    eps_selection_seconds: 0.7894
+      resample: 0.0008
+      virtual_error: 0.00363
+      gram: 0.028
+      solve: 0.11648
+      cuts: 0.04465
+      certificate: 0.00356
+    eps_selection_seconds: 0.6706
   - samples: 9000
-    seconds: 0.1685
+    seconds: 0.1445
     solver: daqp/dual
     status: certified
     objective: 0.8652344513487915
     rounds: 6
     gram_condition: 214372.4829433484
     timings:
-      resample: 0.00089
-      virtual_error: 0.00469
-      gram: 0.03234
-      solve: 0.0808
-      cuts: 0.04228
-      certificate: 0.00754
-    eps_selection_seconds: 2.101
+      resample: 0.00079
+      virtual_error: 0.00375
+      gram: 0.02814
+      solve: 0.07189
+      cuts: 0.03621
+      certificate: 0.00372
+    eps_selection_seconds: 1.618
   - samples: 9000
-    seconds: 0.134
+    seconds: 0.1063
     solver: daqp/dual
     status: certified
     objective: 3.273975388410516
     rounds: 6
     gram_condition: 190206.42399628856
     timings:
-      resample: 0.00122
-      virtual_error: 0.00431
-      gram: 0.03367
-      solve: 0.05518
-      cuts: 0.03452
-      certificate: 0.00506
-    eps_selection_seconds: 1.8355
+      resample: 0.00072
+      virtual_error: 0.00402
+      gram: 0.02725
+      solve: 0.04127
+      cuts: 0.0296
+      certificate: 0.00344
+    eps_selection_seconds: 1.5075

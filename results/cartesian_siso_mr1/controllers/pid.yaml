@@ -14,34 +14,34 @@ passivity:
   bound: 167.05488688574115
   grid: 0
 training:
-  seconds: 0.0231
+  seconds: 0.0178
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0063
+    seconds: 0.0061
     solver: pid_vrft
     objective: 11.575906571825387
     fit_ts: 0.005
     timings:
-      resample: 0.00095
-      virtual_error: 0.00377
-      solve: 0.00159
+      resample: 0.00109
+      virtual_error: 0.00362
+      solve: 0.00138
   - samples: 11994
-    seconds: 0.008
+    seconds: 0.0056
     solver: pid_vrft
     objective: 1.212368105874596
     fit_ts: 0.005
     timings:
-      resample: 0.00112
-      virtual_error: 0.00503
-      solve: 0.00181
+      resample: 0.00095
+      virtual_error: 0.00331
+      solve: 0.00136
   - samples: 11994
-    seconds: 0.0088
+    seconds: 0.0061
     solver: pid_vrft
     objective: 3.784511659462118
     fit_ts: 0.005
     timings:
-      resample: 0.00187
-      virtual_error: 0.00547
-      solve: 0.00143
+      resample: 0.00098
+      virtual_error: 0.00351
+      solve: 0.00163

@@ -1,8 +1,8 @@
 kind: pid
 ts: 0.001
 nc: 1
-kp: [[0.016028526738510105]]
-ki: [[7.158196921548408]]
+kp: [[0.014351175610043744]]
+ki: [[7.182948386003395]]
 kd: [[0.0]]
 derivative_filter_tau: 0.0
 reference_model:
@@ -11,16 +11,16 @@ reference_model:
   zeta: 0.3
 passivity:
   certified: true
-  min_eig_F: 0.03205705347702021
-  bound: 0.03205705347702021
+  min_eig_F: 0.028702351220087487
+  bound: 0.028702351220087487
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0129
+  seconds: 0.0077
   solver: pid_vrft
-  objective: 1.3081431645754331
+  objective: 1.8234823095087815
   fit_ts: 0.005
   timings:
-    resample: 0.00227
-    virtual_error: 0.002
-    solve: 0.00862
+    resample: 0.00238
+    virtual_error: 0.0021
+    solve: 0.00325

@@ -375,18 +375,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 3.9929
+  seconds: 1.6661
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 12.865181233598172
   rounds: 2
   gram_condition: 8341158.88443542
   timings:
-    resample: 0.00408
-    virtual_error: 0.0056
-    gram: 0.08511
-    solve: 3.16914
-    cuts: 0.20198
-    certificate: 0.527
+    resample: 0.00354
+    virtual_error: 0.00676
+    gram: 0.07862
+    solve: 1.06294
+    cuts: 0.13049
+    certificate: 0.38377
   objective_lower_bound: 12.863752806429659
-  eps_selection_seconds: 4.0342
+  eps_selection_seconds: 1.6811

@@ -374,18 +374,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 4.6489
+  seconds: 3.5755
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 16.885994182272675
   rounds: 2
   gram_condition: 47467.945172330335
   timings:
-    resample: 0.00389
-    virtual_error: 0.00597
-    gram: 0.08647
-    solve: 4.26542
-    cuts: 0.10122
-    certificate: 0.18588
+    resample: 0.00388
+    virtual_error: 0.00568
+    gram: 0.08262
+    solve: 3.25526
+    cuts: 0.06407
+    certificate: 0.16404
   objective_lower_bound: 16.885384017143448
-  eps_selection_seconds: 17.9807
+  eps_selection_seconds: 11.4893

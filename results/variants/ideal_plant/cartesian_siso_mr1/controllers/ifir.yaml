@@ -512,52 +512,52 @@ passivity:
   bound: 168.65355356181567
   grid: 65536
 training:
-  seconds: 1.4546
+  seconds: 1.3022
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.4071
+    seconds: 0.3383
     solver: daqp/dual
     status: certified
     objective: 45.07732323462326
     rounds: 8
     gram_condition: 80600.2139660143
     timings:
-      resample: 0.00094
-      virtual_error: 0.00657
-      gram: 0.03992
-      solve: 0.28064
-      cuts: 0.07483
-      certificate: 0.00426
-    eps_selection_seconds: 0.9858
+      resample: 0.00074
+      virtual_error: 0.00325
+      gram: 0.02813
+      solve: 0.24607
+      cuts: 0.05571
+      certificate: 0.00442
+    eps_selection_seconds: 0.7985
   - samples: 9000
-    seconds: 0.8397
+    seconds: 0.7227
     solver: daqp/dual
     status: certified
     objective: 6.149672650581449
     rounds: 13
     gram_condition: 205002.39714433107
     timings:
-      resample: 0.00088
-      virtual_error: 0.00438
-      gram: 0.04394
-      solve: 0.67185
-      cuts: 0.11473
-      certificate: 0.00396
-    eps_selection_seconds: 2.2003
+      resample: 0.00091
+      virtual_error: 0.00451
+      gram: 0.02955
+      solve: 0.57599
+      cuts: 0.10762
+      certificate: 0.00409
+    eps_selection_seconds: 1.8506
   - samples: 9000
-    seconds: 0.2078
+    seconds: 0.2412
     solver: daqp/dual
     status: certified
     objective: 3.1849239419792865
     rounds: 6
     gram_condition: 180868.30996872825
     timings:
-      resample: 0.0007
-      virtual_error: 0.00329
-      gram: 0.02537
-      solve: 0.13575
-      cuts: 0.03886
-      certificate: 0.00388
-    eps_selection_seconds: 2.1933
+      resample: 0.00075
+      virtual_error: 0.00354
+      gram: 0.02788
+      solve: 0.16271
+      cuts: 0.04202
+      certificate: 0.00431
+    eps_selection_seconds: 2.1051

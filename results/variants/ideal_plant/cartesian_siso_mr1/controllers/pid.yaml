@@ -14,34 +14,34 @@ passivity:
   bound: 167.39612642007117
   grid: 0
 training:
-  seconds: 0.0236
+  seconds: 0.0213
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.009
+    seconds: 0.0068
     solver: pid_vrft
     objective: 11.295383805305727
     fit_ts: 0.005
     timings:
-      resample: 0.00125
-      virtual_error: 0.00611
-      solve: 0.00165
+      resample: 0.00103
+      virtual_error: 0.00422
+      solve: 0.00158
   - samples: 11994
-    seconds: 0.0087
+    seconds: 0.008
     solver: pid_vrft
     objective: 1.1903921924322352
     fit_ts: 0.005
     timings:
-      resample: 0.00124
-      virtual_error: 0.00556
-      solve: 0.00194
+      resample: 0.00125
+      virtual_error: 0.00503
+      solve: 0.00169
   - samples: 11994
-    seconds: 0.0059
+    seconds: 0.0065
     solver: pid_vrft
     objective: 3.6140796627734653
     fit_ts: 0.005
     timings:
-      resample: 0.00107
-      virtual_error: 0.00327
-      solve: 0.00152
+      resample: 0.00102
+      virtual_error: 0.00406
+      solve: 0.00146

@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.1319
+  seconds: 0.1094
   solver: daqp/dual
   status: certified
   objective: 0.09007579282288272
   rounds: 5
   gram_condition: 1102010.0110866972
   timings:
-    resample: 0.00161
-    virtual_error: 0.00574
-    gram: 0.03925
-    solve: 0.05124
-    cuts: 0.03119
-    certificate: 0.00287
-  eps_selection_seconds: 3.4986
+    resample: 0.00185
+    virtual_error: 0.00156
+    gram: 0.01872
+    solve: 0.05232
+    cuts: 0.03186
+    certificate: 0.0031
+  eps_selection_seconds: 3.8582

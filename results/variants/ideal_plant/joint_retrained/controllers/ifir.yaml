@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.1905
+  seconds: 0.1484
   solver: daqp/dual
   status: certified
   objective: 0.02865063507145256
   rounds: 6
   gram_condition: 1123047.3136262887
   timings:
-    resample: 0.00209
-    virtual_error: 0.00181
-    gram: 0.02239
-    solve: 0.11109
-    cuts: 0.04908
-    certificate: 0.00404
-  eps_selection_seconds: 3.6547
+    resample: 0.00508
+    virtual_error: 0.00383
+    gram: 0.02932
+    solve: 0.07195
+    cuts: 0.03515
+    certificate: 0.00308
+  eps_selection_seconds: 2.8334

@@ -139,17 +139,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.5258
+  seconds: 0.3037
   solver: daqp/dual
   status: certified
   objective: 0.13816072834090412
   rounds: 11
   gram_condition: 301624757.45324826
   timings:
-    resample: 0.0019
-    virtual_error: 0.00208
-    gram: 0.02315
-    solve: 0.13776
-    cuts: 0.10347
-    certificate: 0.25741
-  eps_selection_seconds: 1.4624
+    resample: 0.00173
+    virtual_error: 0.00154
+    gram: 0.01688
+    solve: 0.08028
+    cuts: 0.06218
+    certificate: 0.1411
+  eps_selection_seconds: 1.2332

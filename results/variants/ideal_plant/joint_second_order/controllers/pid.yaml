@@ -16,11 +16,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0084
+  seconds: 0.0057
   solver: pid_vrft
   objective: 0.23768643512565565
   fit_ts: 0.005
   timings:
-    resample: 0.00238
-    virtual_error: 0.00264
-    solve: 0.00337
+    resample: 0.00173
+    virtual_error: 0.00159
+    solve: 0.00235

@@ -375,17 +375,17 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 3.2216
+  seconds: 1.6475
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 9.72545285742434
   rounds: 2
   gram_condition: 10662286.2807301
   timings:
-    resample: 0.00567
-    virtual_error: 0.00554
-    gram: 0.08501
-    solve: 2.76746
-    cuts: 0.17128
-    certificate: 0.18666
+    resample: 0.00295
+    virtual_error: 0.00392
+    gram: 0.06091
+    solve: 1.28959
+    cuts: 0.11734
+    certificate: 0.1728
   objective_lower_bound: 9.723015000668397

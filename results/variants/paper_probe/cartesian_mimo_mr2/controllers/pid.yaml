@@ -19,11 +19,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0159
+  seconds: 0.0117
   solver: pid_vrft
   objective: 21.022833844503822
   fit_ts: 0.005
   timings:
-    resample: 0.00439
-    virtual_error: 0.00591
-    solve: 0.00557
+    resample: 0.00351
+    virtual_error: 0.00436
+    solve: 0.00383

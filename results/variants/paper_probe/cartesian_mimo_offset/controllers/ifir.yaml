@@ -374,17 +374,17 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 6.3924
+  seconds: 1.5931
   solver: 'auto: daqp/dual, then ipm'
   status: certified
   objective: 9.7388124758021
   rounds: 2
   gram_condition: 373819.42691105
   timings:
-    resample: 0.00546
-    virtual_error: 0.01448
-    gram: 0.10416
-    solve: 6.05776
-    cuts: 0.11622
-    certificate: 0.09429
+    resample: 0.00481
+    virtual_error: 0.00769
+    gram: 0.10431
+    solve: 1.2886
+    cuts: 0.09348
+    certificate: 0.09422
   objective_lower_bound: 9.736251892758233

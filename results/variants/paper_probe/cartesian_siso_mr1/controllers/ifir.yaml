@@ -512,49 +512,49 @@ passivity:
   bound: 84.98788578481589
   grid: 65536
 training:
-  seconds: 0.6231
+  seconds: 0.4356
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.0657
+    seconds: 0.0426
     solver: daqp/dual
     status: certified
     objective: 8.461137695701936
     rounds: 4
     gram_condition: 2473954.422004051
     timings:
-      resample: 0.00095
-      virtual_error: 0.00534
-      gram: 0.03533
-      solve: 0.00955
-      cuts: 0.0108
-      certificate: 0.00375
+      resample: 0.00089
+      virtual_error: 0.00373
+      gram: 0.02157
+      solve: 0.00598
+      cuts: 0.00741
+      certificate: 0.00299
   - samples: 9000
-    seconds: 0.3401
+    seconds: 0.2184
     solver: daqp/dual
     status: certified
     objective: 0.9484038425996388
     rounds: 8
     gram_condition: 3534890.461095592
     timings:
-      resample: 0.00081
-      virtual_error: 0.00453
-      gram: 0.03395
-      solve: 0.2295
-      cuts: 0.06778
-      certificate: 0.00349
+      resample: 0.00061
+      virtual_error: 0.00267
+      gram: 0.0238
+      solve: 0.14378
+      cuts: 0.0452
+      certificate: 0.00234
   - samples: 9000
-    seconds: 0.2173
+    seconds: 0.1746
     solver: daqp/dual
     status: certified
     objective: 2.6769857555798047
     rounds: 6
     gram_condition: 3591719.389769152
     timings:
-      resample: 0.00076
-      virtual_error: 0.00405
-      gram: 0.0349
-      solve: 0.12444
-      cuts: 0.04937
-      certificate: 0.00382
+      resample: 0.0005
+      virtual_error: 0.00203
+      gram: 0.02246
+      solve: 0.10961
+      cuts: 0.03542
+      certificate: 0.00462

@@ -14,34 +14,34 @@ passivity:
   bound: 176.36561278485138
   grid: 0
 training:
-  seconds: 0.0246
+  seconds: 0.0147
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0089
+    seconds: 0.0048
     solver: pid_vrft
     objective: 9.062585944061723
     fit_ts: 0.005
     timings:
-      resample: 0.00116
-      virtual_error: 0.00567
-      solve: 0.00207
+      resample: 0.00084
+      virtual_error: 0.00282
+      solve: 0.00117
   - samples: 11994
-    seconds: 0.0078
+    seconds: 0.0046
     solver: pid_vrft
     objective: 1.4642765701378018
     fit_ts: 0.005
     timings:
-      resample: 0.00108
-      virtual_error: 0.00479
-      solve: 0.00189
+      resample: 0.00091
+      virtual_error: 0.00239
+      solve: 0.00127
   - samples: 11994
-    seconds: 0.0079
+    seconds: 0.0053
     solver: pid_vrft
     objective: 2.891920646352724
     fit_ts: 0.005
     timings:
-      resample: 0.00101
-      virtual_error: 0.00506
-      solve: 0.00186
+      resample: 0.00081
+      virtual_error: 0.00315
+      solve: 0.00138

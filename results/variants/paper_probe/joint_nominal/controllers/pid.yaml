@@ -1,8 +1,8 @@
 kind: pid
 ts: 0.001
 nc: 1
-kp: [[2.2949356026576497]]
-ki: [[24.05348199927977]]
+kp: [[2.8479208945997376]]
+ki: [[26.355014014006592]]
 kd: [[0.0]]
 derivative_filter_tau: 0.0
 reference_model:
@@ -10,16 +10,16 @@ reference_model:
   tau: 0.05
 passivity:
   certified: true
-  min_eig_F: 4.5898712053152995
-  bound: 4.5898712053152995
+  min_eig_F: 5.695841789199475
+  bound: 5.695841789199475
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0059
+  seconds: 0.0066
   solver: pid_vrft
-  objective: 2.1884534340944457
+  objective: 2.9957124945166242
   fit_ts: 0.005
   timings:
-    resample: 0.00179
-    virtual_error: 0.0015
-    solve: 0.00256
+    resample: 0.00255
+    virtual_error: 0.00147
+    solve: 0.0026

@@ -1,8 +1,8 @@
 kind: pid
 ts: 0.001
 nc: 1
-kp: [[1.8251369748070432]]
-ki: [[8.774580068099736]]
+kp: [[2.014838575680439]]
+ki: [[8.688236923774316]]
 kd: [[0.0]]
 derivative_filter_tau: 0.0
 reference_model:
@@ -10,16 +10,16 @@ reference_model:
   tau: 0.05
 passivity:
   certified: true
-  min_eig_F: 3.6502739496140864
-  bound: 3.6502739496140864
+  min_eig_F: 4.029677151360878
+  bound: 4.029677151360878
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0073
+  seconds: 0.0077
   solver: pid_vrft
-  objective: 0.01819823553723463
+  objective: 0.01826840930507974
   fit_ts: 0.005
   timings:
-    resample: 0.00259
-    virtual_error: 0.00173
-    solve: 0.00293
+    resample: 0.00266
+    virtual_error: 0.00186
+    solve: 0.00318

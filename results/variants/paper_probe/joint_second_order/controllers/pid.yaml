@@ -2,7 +2,7 @@ kind: pid
 ts: 0.001
 nc: 1
 kp: [[0.0]]
-ki: [[14.556057637952003]]
+ki: [[16.865209420786563]]
 kd: [[0.0]]
 derivative_filter_tau: 0.0
 reference_model:
@@ -16,11 +16,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0166
+  seconds: 0.0063
   solver: pid_vrft
-  objective: 2.2533061416411613
+  objective: 3.064610058869726
   fit_ts: 0.005
   timings:
-    resample: 0.0067
-    virtual_error: 0.00221
-    solve: 0.00768
+    resample: 0.00213
+    virtual_error: 0.00187
+    solve: 0.00231

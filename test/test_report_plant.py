@@ -10,8 +10,8 @@ def test_calibrated_plant_line_gives_the_plant_files_plate_not_the_bridge_parame
                                 'friction': 'coulomb'}}}
     path = tmp_path / 'plant.yaml'
     path.write_text(yaml.safe_dump(doc))
-    setup = load_setup('joint_nominal', [('bridge', 'plant', 'calibrated'), ('bridge', 'plant_file', str(path)),
-                                         ('bridge', 'strip_width', 0.03)])
+    setup = load_setup('joint_nominal', [('bridge', 'plant', 'calibrated'),
+                                         ('bridge', 'plant_file', str(path)), ('bridge', 'strip_width', 0.03)])
     line = plant_line(setup)
     assert line.startswith(f'Simulated plant: `calibrated` (values of `{path}`)')
     assert 'plate 0.25 m wide x 4 mm' in line and 'command delay 2 tick(s)' in line

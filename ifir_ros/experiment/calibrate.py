@@ -49,10 +49,12 @@ FIXED = {
 # Each grid runs from one end of its range to the other, so that the fit cannot stop at the edge of
 # the grid inside the range.
 SEARCH = {
-    'strip_width': ((0.02, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), (0.02, 0.30), 'unknown (paper: "long plate"); a wooden plate '
-                    'on a 3 kg-payload arm: at 3 mm, 0.30 m wide weighs 0.65 kg'),
-    'strip_thickness': ((0.002, 0.003, 0.004, 0.005, 0.006, 0.008, 0.010), (0.002, 0.010), 'unknown; the 100 cm plate\'s first mode is '
-                        '1.3 Hz at 2 mm, 2.0 Hz at 3 mm (f1 grows with the thickness)'),
+    'strip_width': ((0.02, 0.05, 0.10, 0.15, 0.20, 0.25, 0.30), (0.02, 0.30),
+                    'unknown (paper: "long plate"); a wooden plate on a 3 kg-payload arm: at 3 mm, 0.30 m '
+                    'wide weighs 0.65 kg'),
+    'strip_thickness': ((0.002, 0.003, 0.004, 0.005, 0.006, 0.008, 0.010), (0.002, 0.010),
+                        'unknown; the 100 cm plate\'s first mode is 1.3 Hz at 2 mm, 2.0 Hz at 3 mm (f1 grows '
+                        'with the thickness)'),
 }
 
 
@@ -119,7 +121,8 @@ def search(grid, work, say, jobs=1):
         for fit in pool.map(_candidate, points, [work] * len(points)):
             fits.append(fit)
             point, rows, error = fit
-            say(f'candidate {len(fits)}/{len(points)}: ' + ', '.join(f'{k}={v:g}' for k, v in point.items()))
+            say(f'candidate {len(fits)}/{len(points)}: '
+                + ', '.join(f'{k}={v:g}' for k, v in point.items()))
             say(rows_text(rows))
             say(f'  worst joint-row deviation {error:.1%}')
     return fits

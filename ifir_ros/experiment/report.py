@@ -130,16 +130,18 @@ def plant_line(setup):
     origin = {'ideal': 'every effect off', 'custom': 'every value from its bridge parameter',
               'calibrated': f'values of `{v["plant_file"] or os.path.join("config", PLANT_FILE)}`'}
     k7 = v['joint_stiffness'][6]
+    bandwidth, dq_filter = v['torque_bandwidth_hz'], v['dq_filter_hz']
     effects = [f'command delay {v["delay_ticks"]} tick(s)',
-               f'torque loop {v["torque_bandwidth_hz"]:g} Hz' if v['torque_bandwidth_hz'] else 'ideal torque loop',
-               f'dq filter {v["dq_filter_hz"]:g} Hz' if v['dq_filter_hz'] else 'unfiltered dq',
+               f'torque loop {bandwidth:g} Hz' if bandwidth else 'ideal torque loop',
+               f'dq filter {dq_filter:g} Hz' if dq_filter else 'unfiltered dq',
                f'dq noise {v["dq_noise_std"]:g} rad/s',
-               'Gaz friction on joint 7, Coulomb on the others' if v['friction'] == 'gaz' else 'Coulomb friction',
+               'Gaz friction on joint 7, Coulomb on the others' if v['friction'] == 'gaz'
+               else 'Coulomb friction',
                f'joint 7 stiffness {k7:g} Nm/rad' if k7 else 'rigid joints']
     exp = setup.exp
     if 'strip' in (exp['train.payload'], exp['eval.payload']):
-        effects.insert(0, f'plate {v["strip_width"]:g} m wide x {v["strip_thickness"] * 1e3:g} mm, damping ratio '
-                          f'{v["strip_damping_ratio"]:g}, clamped at its {v["strip_mount"]}')
+        effects.insert(0, f'plate {v["strip_width"]:g} m wide x {v["strip_thickness"] * 1e3:g} mm, '
+                          f'damping ratio {v["strip_damping_ratio"]:g}, clamped at its {v["strip_mount"]}')
     return f'Simulated plant: `{v["plant"]}` ({origin[v["plant"]]}): ' + '; '.join(effects) + '.'
 
 

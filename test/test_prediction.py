@@ -41,7 +41,7 @@ def test_predicted_pid_loop_equals_the_closed_loop_transfer_function():
     rng = np.random.default_rng(1)
     u = rng.standard_normal(6000)
     data = ProbeData(u=u[:, None], y=lti_output(u)[:, None], ts=TS, segments=None, meta={})
-    plant = prediction.plant_from_probe(data, TS, order=2)
+    plant = prediction.fit_arx(data.u, data.y, TS, order=2)
     kp, ki, kd = 2.0, 8.0, 0.004
     r = np.zeros((600, 1))
     r[20:] = 1.0
@@ -62,7 +62,7 @@ def test_noisy_data_prediction_is_close_to_the_true_loop():
     rng = np.random.default_rng(2)
     u = rng.standard_normal(40000)
     y = lti_output(u) + 1e-3 * rng.standard_normal(len(u))
-    plant = prediction.plant_from_probe(ProbeData(u=u[:, None], y=y[:, None], ts=TS, segments=None, meta={}), TS, order=2)
+    plant = prediction.fit_arx(u[:, None], y[:, None], TS, order=2)
     exact = prediction.ArxPlant(A=-A_P[None, 1:], B=B_P[None, 1:], ts=TS)
     spec = pid_spec(1.0, 5.0, 0.0)
     r = np.sin(2 * np.pi * np.arange(800) * TS)[:, None]

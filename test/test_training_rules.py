@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ifir_ros.core import prediction
+from ifir_ros.core import prediction, vrft
 from ifir_ros.core.reference import ReferenceModel
 from ifir_ros.core.training import train
 from ifir_ros.core.verify import verify_controller
@@ -87,7 +87,8 @@ def test_tc_prior_is_reported_and_trades_data_fit_for_the_prior(data):
 def test_prediction_on_the_rigid_plant_equals_its_true_closed_loop(data):
     """ARX(1) on the mean-resampled probe against the ZOH model of the same inertia (both near-perfect loops)."""
     res = train(data, config())
-    plant = prediction.plant_from_probe(data, 0.005)
+    u, y = vrft.resample(data.u, data.y, 5, method='mean', segments=data.segments)
+    plant = prediction.fit_arx(u, y, 0.005, segments=vrft.resample_segments(data.segments, 5))
     J, b, ts = 0.1, 0.2, 0.005
     exact = prediction.ArxPlant(A=np.array([[np.exp(-b / J * ts)]]),
                                 B=np.array([[(1 - np.exp(-b / J * ts)) / b]]), ts=ts)

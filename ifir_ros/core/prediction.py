@@ -20,7 +20,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import vrft
 from .controller_spec import make_controller
 from .errors import InputError
 from .gram import segment_starts
@@ -114,13 +113,6 @@ def fit_arx(u, y, ts, order=ARX_ORDER, segments=None, friction=False, friction_s
     n = order * nc
     return ArxPlant(A=theta[:, :n], B=theta[:, n:2 * n], ts=float(ts),
                     friction=theta[:, 2 * n:] if friction else None, friction_speed=speed)
-
-
-def plant_from_probe(data, ts, method='mean', order=ARX_ORDER):
-    """The ARX plant at the controller period ts from a ProbeData record (resampled as for training)."""
-    factor = vrft.factor_for(data.ts, ts)
-    u, y = vrft.resample(data.u, data.y, factor, method=method, segments=data.segments)
-    return fit_arx(u, y, ts, order=order, segments=vrft.resample_segments(data.segments, factor))
 
 
 def line_response(data):

@@ -158,3 +158,24 @@ def test_set_overrides_reach_the_setup_and_bad_ones_are_named():
         load_setup('joint_nominal', parse_overrides(['trainr.order=3']))
     assert info.value.field == '--set'
     assert main(['joint_nominal', '--set', 'nodot=3', '--quiet']) == 2
+
+
+def test_the_prediction_plant_is_fitted_once_per_record(tmp_path, monkeypatch):
+    """Training's eps rule and the report's prediction share one plant model per probe record, and
+    an experiment reusing a cached training refits nothing; the prediction is the one a fresh fit
+    gives."""
+    from ifir_ros.core import prediction
+    from ifir_ros.experiment.run import load_setup, predict, prepare_controllers
+    setup = load_setup(str(shortened('joint_nominal', tmp_path, probe={'duration': 20.0},
+                                     trainer={'order': 40})))
+    fits = []
+    fit = prediction.line_corrected_plant
+    monkeypatch.setattr(prediction, 'line_corrected_plant', lambda data: fits.append(1) or fit(data))
+    cache = {}
+    data, specs, training, _ = prepare_controllers(setup, str(tmp_path / 'a'), say=lambda line: None,
+                                                   cache=cache)
+    assert len(fits) == 1
+    _, _, again, _ = prepare_controllers(setup, str(tmp_path / 'b'), say=lambda line: None, cache=cache)
+    assert len(fits) == 1
+    monkeypatch.setattr(prediction, 'line_corrected_plant', fit)
+    assert training['predicted'] == again['predicted'] == predict(setup, data, specs)

@@ -30,10 +30,16 @@ IV_RIDGE_FLOOR = 1e-6
 
 @dataclass
 class TrainingResult:
-    """Controller specs by name (``ifir``, ``pid``, ``ifir_unconstrained``) and the training report."""
+    """Controller specs by name (``ifir``, ``pid``, ``ifir_unconstrained``) and the training report.
+
+    ``plant`` is the prediction's plant model of this record (``prediction.line_corrected_plant``)
+    when the predicted eps rule built one, else None; a caller that predicts on the same record
+    reuses it instead of fitting it again.
+    """
 
     specs: dict = field(default_factory=dict)
     report: dict = field(default_factory=dict)
+    plant: object = None
 
 
 def train(data, config, progress=None):
@@ -105,8 +111,8 @@ def _train(data, config, progress=None):
         variants.append(('ifir_unconstrained', False))
     for name, passive in variants:
         if passive and config['passivity.eps_rule'] == 'predicted':
-            result.specs[name] = _train_ifir_by_prediction(data, model, pid, eps, gram, fit_gram, config,
-                                                           stage_times, cond, ridge, result.report, say)
+            result.specs[name], result.plant = _train_ifir_by_prediction(
+                data, model, pid, eps, gram, fit_gram, config, stage_times, cond, ridge, result.report, say)
         else:
             result.specs[name] = _train_ifir(name, gram, fit_gram, config, passive, eps, stage_times, cond,
                                              ridge, say)
@@ -169,6 +175,8 @@ def _train_ifir_by_prediction(data, model, pid, pid_rule_eps, gram, fit_gram, co
     A larger eps holds Re C up over all of [0, pi]: damping where the data say little, at the price
     of fit where they say much; which side wins depends on the plant, so the data decide. Where the
     probe cannot judge it, ``pid_rule_eps`` (``_epsilon``'s, from ``eps_fraction``) is used.
+
+    Returns (spec, the plant model the choice was predicted on, or None after the fallback).
     """
     fractions = list(config['passivity.eps_fractions'])
     if not 1 <= len(fractions) <= MAX_EPS_CANDIDATES:
@@ -178,7 +186,8 @@ def _train_ifir_by_prediction(data, model, pid, pid_rule_eps, gram, fit_gram, co
     if short:
         report['eps'] = {'rule': 'predicted', 'value': float(pid_rule_eps), 'fallback': f'pid ({short})'}
         say(f'eps: {pid_rule_eps:.4g} by the pid rule: {short}')
-        return _train_ifir('ifir', gram, fit_gram, config, True, pid_rule_eps, stage_times, cond, ridge, say)
+        return _train_ifir('ifir', gram, fit_gram, config, True, pid_rule_eps, stage_times, cond, ridge,
+                           say), None
     t0 = time.perf_counter()
     plant = prediction.line_corrected_plant(data)
     amplitude = np.sqrt(np.mean(np.asarray(data.y, float) ** 2, axis=0))
@@ -205,7 +214,7 @@ def _train_ifir_by_prediction(data, model, pid, pid_rule_eps, gram, fit_gram, co
     spec.training['eps_selection_seconds'] = round(seconds, 4)
     say(f'eps: {eps:.4g} (the lowest predicted step NRMSE, {score:.4g}, of {len(tried)} candidates; '
         f'{seconds:.2f} s)')
-    return spec
+    return spec, plant
 
 
 def _prepare(data, config, model, ts, say):

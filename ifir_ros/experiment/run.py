@@ -112,13 +112,17 @@ def probe(setup, out_dir, say):
 
 # --------------------------------------------------------------------------------------- training
 def train_controllers(setup, data, say):
-    """Controller specs by name; per-axis SISO designs are assembled into diagonal MIMO files."""
+    """(specs by name, training report, the prediction's plant model of ``data`` or None).
+
+    Per-axis SISO designs are assembled into diagonal MIMO files; their plant models are per axis,
+    so none is returned for the whole record then.
+    """
     say(f'training on {data.u.shape[0]} samples x {data.u.shape[1]} channel(s): '
         + ', '.join(['ifir'] + list(setup.trainer['baselines'])))
     if not setup.exp['siso_per_axis'] or data.u.shape[1] == 1:
         with Progress(say, 'training'):
             result = train(data, setup.trainer, progress=say)
-        return result.specs, result.report
+        return result.specs, result.report, result.plant
     per_axis = []
     for axis in range(data.u.shape[1]):
         say(f'axis {"xyz"[axis]}:')
@@ -129,7 +133,7 @@ def train_controllers(setup, data, say):
     specs = {name: diagonal_spec([r.specs[name] for r in per_axis]) for name in per_axis[0].specs}
     report = {'data': per_axis[0].report['data'], 'per_axis': [r.report for r in per_axis],
               'controllers': {name: s.training for name, s in specs.items()}}
-    return specs, report
+    return specs, report, None
 
 
 def diagonal_spec(specs):
@@ -290,18 +294,18 @@ def prepare_controllers(setup, out_dir, say=print, cache=None):
     t0 = time.perf_counter()
     key = _training_key(setup)
     if cache is not None and key in cache:
-        data, specs, training = cache[key]
+        data, specs, training, plant = cache[key]
         save_probe_data(os.path.join(out_dir, 'probe.npz'), data)   # each folder has its own data
         say('probe + training: reusing the controllers of an identical training setup in this run')
     else:
         data = probe(setup, out_dir, say)
         wall['probe'] = time.perf_counter() - t0
-        specs, training = train_controllers(setup, data, say)
+        specs, training, plant = train_controllers(setup, data, say)
         if cache is not None:
-            cache[key] = (data, specs, training)
+            cache[key] = (data, specs, training, plant)
     wall['probe_and_train'] = time.perf_counter() - t0
     t1 = time.perf_counter()
-    training['predicted'] = predict(setup, data, specs)
+    training['predicted'] = predict(setup, data, specs, plant)
     wall['predict'] = time.perf_counter() - t1
     for profile, values in training['predicted'].items():
         say(f'predicted {profile}: ' + '  '.join(f'{n}: ' + ('unstable' if v is None else f'nrmse {v:.3f}')
@@ -312,13 +316,15 @@ def prepare_controllers(setup, out_dir, say=print, cache=None):
     return data, specs, training, wall
 
 
-def predict(setup, data, specs):
+def predict(setup, data, specs, plant=None):
     """Predicted NRMSE per non-Bode profile and controller, from the probe data alone.
 
-    The plant model is at the record's own period (1 kHz), so the references are the evaluation's
-    own profiles sampled there, and each controller runs with the runtime's timing.
+    The plant model (``plant``, or fitted here to ``data``) is at the record's own period (1 kHz),
+    so the references are the evaluation's own profiles sampled there, and each controller runs
+    with the runtime's timing.
     """
-    plant = prediction.line_corrected_plant(data)
+    if plant is None:
+        plant = prediction.line_corrected_plant(data)
     ts = plant.ts
     references = {}
     for profile, _, duration, reference in profile_tests(setup):

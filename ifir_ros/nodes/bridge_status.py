@@ -79,12 +79,11 @@ def diagnostic_level(values, error, dropped_in_window, command_period, realtime,
     if error:
         return DiagnosticStatus.ERROR, f'aborted: {error} (call ~/recover)'
     level, message = timing_level(values, command_period, realtime)
+    warnings = [] if level == DiagnosticStatus.OK else [message]
     if realtime and overruns_in_window:
-        text = f'the bridge paused {overruns_in_window} time(s) and skipped the ticks it missed'
-        message = text if level == DiagnosticStatus.OK else f'{message}; {text}'
-        level = DiagnosticStatus.WARN
+        warnings.append(f'the bridge paused {overruns_in_window} time(s) and skipped the ticks it missed')
     if dropped_in_window:
-        text = f'{dropped_in_window} invalid commands dropped'
-        message = text if level == DiagnosticStatus.OK else f'{message}; {text}'
-        level = DiagnosticStatus.WARN
-    return level, message
+        warnings.append(f'{dropped_in_window} invalid commands dropped')
+    if not warnings:
+        return level, message
+    return DiagnosticStatus.WARN, '; '.join(warnings)

@@ -248,7 +248,10 @@ def simulate_closed_loop(plant, spec, r):
     fir = plant.correction
     y_hist = np.zeros((na, nc))            # y(t-1), ..., y(t-na)
     x_hist = np.zeros((nb, nc))            # x(t-1), ..., x(t-nb)
-    u_hist = None if fir is None else np.zeros((len(fir), nc))   # u(t), u(t-1), ... for the FIR
+    # The FIR's input history u(t), u(t-1), ... is the window u_ring[slot:slot + taps] of a doubled
+    # ring: each u is written at slot and slot + taps, so the window is contiguous without a shift.
+    taps = 0 if fir is None else len(fir)
+    u_ring, slot = np.zeros((2 * taps, nc)), 0
     y = np.zeros((n, nc))
     u, y_sum = np.zeros(nc), np.zeros(nc)
     limit = DIVERGENCE_FACTOR * max(float(np.max(np.abs(r))), 1e-12)
@@ -267,9 +270,9 @@ def simulate_closed_loop(plant, spec, r):
         if fir is None:
             x = u
         else:
-            u_hist = np.roll(u_hist, 1, axis=0)
-            u_hist[0] = u
-            x = np.einsum('kij,kj->i', fir, u_hist)
+            slot = (slot - 1) % taps
+            u_ring[slot] = u_ring[slot + taps] = u
+            x = np.einsum('kij,kj->i', fir, u_ring[slot:slot + taps])
         y_hist = np.roll(y_hist, 1, axis=0)
         y_hist[0] = y[t]
         x_hist = np.roll(x_hist, 1, axis=0)

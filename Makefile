@@ -10,7 +10,7 @@ export MPLBACKEND ?= Agg
 
 .PHONY: demo test bench reproduce install clean
 
-$(STAMP): setup.py package.xml
+$(STAMP): setup.py package.xml sim_bridge/_tick.c
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[ros,test]'

@@ -1,7 +1,7 @@
 """ament_python package ifir_ros: builds with colcon on a ROS machine and installs with pip elsewhere."""
 from glob import glob
 
-from setuptools import setup
+from setuptools import Extension, setup
 
 PACKAGE = 'ifir_ros'
 
@@ -18,6 +18,10 @@ setup(
         ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
         ('share/' + PACKAGE + '/config/plant', glob('config/plant/*.yaml')),
     ],
+    # The simulator's per-tick arithmetic in C (sim_bridge/_tick.c); the Python reference runs where
+    # it is not built. No fused multiply-add, so that it stays bit-identical to the reference.
+    ext_modules=[Extension('sim_bridge._tick', ['sim_bridge/_tick.c'],
+                           extra_compile_args=['-O2', '-ffp-contract=off', '-std=c11'])],
     python_requires='>=3.10',
     install_requires=[
         'numpy>=1.24',
@@ -36,7 +40,7 @@ setup(
         'ros': ['ros-jazzy-rclpy', 'ros-jazzy-common-interfaces', 'ros-jazzy-rmw-fastrtps-cpp'],
         'test': ['pytest>=7', 'hypothesis>=6', 'pyvrft==1.2'],
     },
-    zip_safe=True,
+    zip_safe=False,
     maintainer='the ifir_ros project',
     description='Passive data-driven iFIR velocity control for torque-controlled arms, with ROS 2 nodes.',
     license='BSD-3-Clause',

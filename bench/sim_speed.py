@@ -4,7 +4,10 @@ Usage: ``python bench/sim_speed.py [--seconds 10] [--segments 10]``. Prints one 
 the cost of ``Fr3Sim.step`` and of the bare ``mj_step``, in microseconds, and the real-time factor.
 The ``ideal`` plant is today's bridge default; ``effects`` switches on every plant effect (command
 delay, torque loop, filtered noisy dq, Gaz friction, elastic joint 7) with the rate limiter on.
-Target: at least 50x real time for FR3 + strip on one core, with every effect.
+``effects, reference`` is the same plant with the per-tick arithmetic in its Python reference
+instead of the compiled kernels (``sim_bridge/_tick.c``): the baseline of the kernels' speed-up,
+measured in the same run. Target: at least 50x real time for FR3 + strip on one core, with every
+effect.
 """
 import argparse
 import json
@@ -38,8 +41,8 @@ def time_steps(step, n):
 
 
 def bench_case(payload, seconds, segments, zoh, plant):
-    sim = Fr3Sim(payload=payload, strip=StripParams(segments=segments),
-                 **(EFFECTS if plant == 'effects' else {}))
+    sim = Fr3Sim(payload=payload, strip=StripParams(segments=segments), compiled=not plant.endswith('reference'),
+                 **(EFFECTS if plant.startswith('effects') else {}))
     sim.reset('joint_space')
     n = int(seconds * 1000)
     tau = np.full(7, 0.05)
@@ -63,7 +66,7 @@ def main(argv=None):
     parser.add_argument('--seconds', type=float, default=5.0, help='simulated seconds per timing')
     parser.add_argument('--segments', type=int, default=10, help='strip segments')
     args = parser.parse_args(argv)
-    for plant in ('ideal', 'effects'):
+    for plant in ('ideal', 'effects', 'effects, reference'):
         for payload, zoh in (('strip', False), ('strip', True), ('none', False)):
             print(json.dumps(bench_case(payload, args.seconds, args.segments, zoh, plant)))
 

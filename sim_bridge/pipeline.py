@@ -2,12 +2,20 @@
 
 Saturation at the torque limits is left to the MuJoCo actuator ``ctrlrange`` (it costs nothing there),
 so this module only shapes the command and decides whether it is a discontinuity.
+:meth:`TorquePipeline.process` is the reference implementation; when the compiled extension
+``sim_bridge._tick`` was built, each pipeline runs its ``PipelineKernel`` instead (the same
+arithmetic in the same order on the same buffers, bit-identical: ``test/test_sim_kernels.py``).
 """
 import numpy as np
 
 from ifir_ros.core.errors import InputError
 
 from . import fr3_data as fr3
+
+try:
+    from . import _tick
+except ImportError:      # a source tree without the extension built: the reference runs
+    _tick = None
 
 
 def lowpass_gain(dt, cutoff_hz):
@@ -35,10 +43,12 @@ class TorquePipeline:
     out : (7,) ndarray, optional
         Buffer that holds the sent torque (the simulator passes MuJoCo's ``ctrl`` so that the filter
         memory and the actuator input are one array and no copy is needed per tick).
+    compiled : bool
+        Run the compiled kernel when it is built (the default); False keeps the reference.
     """
 
     def __init__(self, dt, lowpass=True, cutoff_hz=100.0, rate_limit=False,
-                 rate_max=fr3.TAU_RATE_MAX, out=None, delay_ticks=0):
+                 rate_max=fr3.TAU_RATE_MAX, out=None, delay_ticks=0, compiled=True):
         if not np.isfinite(cutoff_hz) or cutoff_hz <= 0:
             raise InputError('cutoff_hz', f'must be positive, got {cutoff_hz!r}')
         if not np.isfinite(rate_max) or rate_max <= 0:
@@ -56,14 +66,18 @@ class TorquePipeline:
         # Ring of the commands still in flight; slot _slot holds the oldest, due this tick.
         self._ring = np.zeros((int(delay_ticks), 7))
         self._rows = list(self._ring)      # row views, taken once
-        self._slot = 0
+        self._slot = np.zeros(1, dtype=np.int64)
+        if compiled and _tick is not None:
+            self.process = _tick.PipelineKernel(self.last, self._tmp, self._ring, self._slot, self.gain,
+                                                self.lowpass, self.rate_limit, self.max_delta,
+                                                self._jump_threshold).process
 
     def reset(self):
         """Forget the last sent torque and the commands in flight (after a recovery the robot starts
         from zero)."""
         self.last[:] = 0.0
         self._ring[:] = 0.0
-        self._slot = 0
+        self._slot[0] = 0
 
     def process(self, cmd):
         """Turn the held command into the sent torque, left in :attr:`last` [Nm] (before saturation).
@@ -81,10 +95,11 @@ class TorquePipeline:
         tmp = self._tmp
         last = self.last
         if self._rows:
-            due = self._rows[self._slot]
+            slot = self._slot.item(0)
+            due = self._rows[slot]
             np.subtract(due, last, out=tmp)
             np.copyto(due, cmd)
-            self._slot = (self._slot + 1) % len(self._rows)
+            self._slot[0] = (slot + 1) % len(self._rows)
         else:
             np.subtract(cmd, last, out=tmp)
         if self.lowpass:
@@ -105,11 +120,11 @@ class TorquePipeline:
 
     def get_state(self):
         """Copy of the filter memory and the commands in flight."""
-        return self.last.copy(), self._ring.copy(), self._slot
+        return self.last.copy(), self._ring.copy(), self._slot.item(0)
 
     def set_state(self, state):
         """Restore the filter memory and the commands in flight from :meth:`get_state`."""
         last, ring, slot = state
         self.last[:] = last
         self._ring[:] = ring
-        self._slot = slot
+        self._slot[0] = slot

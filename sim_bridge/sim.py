@@ -24,6 +24,7 @@ from .mjcf import ModelOptions, fr3_mjcf
 from .params import AbortParams, JointParams, LoadParams, NoiseParams, PipelineParams
 from .measurement import JointSensor
 from .pipeline import TorquePipeline
+from .readout import BEYOND, DIVERGED, NEED_NOISE, make_readout
 from .state import (COMM_ABORT, DISCONTINUITY_ABORT, POSITION_ABORT, VELOCITY_ABORT, SimState,
                     SimulationError, named_poses)
 from .strip import StripParams
@@ -69,11 +70,14 @@ class Fr3Sim(FlangeKinematics):
         0-based arm joints held still (e.g. all but joint 7 for a single-joint experiment).
     pose : str
         Initial named pose.
+    compiled : bool
+        Run the per-tick arithmetic in the compiled kernels of ``sim_bridge._tick`` when they are
+        built (the default; bit-identical to the reference, only faster); False runs the reference.
     """
 
     def __init__(self, payload='strip', strip_length=1.0, seed=0, *, strip=StripParams(),
                  load=LoadParams(), pipeline=PipelineParams(), noise=NoiseParams(), aborts=AbortParams(),
-                 joints=JointParams(), integrator='discrete', locked_joints=(), pose='home'):
+                 joints=JointParams(), integrator='discrete', locked_joints=(), pose='home', compiled=True):
         for name, value, kind in (('strip', strip, StripParams), ('load', load, LoadParams),
                                   ('pipeline', pipeline, PipelineParams), ('noise', noise, NoiseParams),
                                   ('aborts', aborts, AbortParams), ('joints', joints, JointParams)):
@@ -103,12 +107,14 @@ class Fr3Sim(FlangeKinematics):
         self._qvel_all = d.qvel
         self._force7, self._gravcomp7 = d.actuator_force[:7], d.qfrc_gravcomp[:7]
         self._cmd = np.zeros(7)
-        self._raw_sources = (self._qpos7, self._qvel7, self._force7, self._cmd)
         self._pipe = TorquePipeline(DT, pipeline.lowpass, pipeline.cutoff_hz, pipeline.rate_limit,
-                                    out=self._ctrl, delay_ticks=pipeline.delay_ticks)
-        # Scratch for the limit check: normalised positions, then normalised velocities.
-        self._limits = np.zeros(14)
-        self._limits_q, self._limits_v = self._limits[:7], self._limits[7:]
+                                    out=self._ctrl, delay_ticks=pipeline.delay_ticks, compiled=compiled)
+        views = dict(qpos7=self._qpos7, qvel7=self._qvel7, qvel_all=d.qvel, force7=self._force7,
+                     gravcomp7=self._gravcomp7, qfrc_spring=d.qfrc_spring, qfrc_damper=d.qfrc_damper,
+                     cmd=self._cmd)
+        self._readout = make_readout(views, _LIMIT_SCALE, _LIMIT_OFFSET, self._sensor, self._elastic,
+                                     compiled=compiled)
+        self._limits_q, self._limits_v = self._readout.limits[:7], self._readout.limits[7:]
         self._locked = self._check_joint_indices(locked_joints)
         self.reset(pose)
 
@@ -313,34 +319,29 @@ class Fr3Sim(FlangeKinematics):
             if len(self._frozen_rotor_q):
                 self.data.qpos[self._frozen_rotor_q] = self._frozen_rotor_pos
                 self.data.qvel[self._frozen_rotor_v] = 0.0
-        # One copy of q, dq, tau and the command, then views: cheaper than four copies.
-        raw = np.concatenate(self._raw_sources)
-        violation = self._check_limits(raw)
-        state = self._measure(raw)
+        # With the arm frozen the payload can diverge alone, so then every dof is checked.
+        scan = self._readout.run(self._any_frozen, self.error is not None)
+        if scan == NEED_NOISE:
+            # The kernel does not draw noise; the reference refills the block at the exact draw.
+            scan = self._readout.reference.run(self._any_frozen, self.error is not None)
+        if scan == DIVERGED:
+            raise SimulationError('the simulation diverged (non-finite joint state); the integrator '
+                                  'is unstable for this model at 1 ms, use integrator="discrete"')
+        # One copy of the readout (true q, dq, tau, command, reported q, dq, tau_J) per tick, then
+        # views into it.
+        raw = self._readout.out.copy()
+        state = SimState(self.data.time, raw[28:35], raw[35:42], raw[14:21], raw[21:28], raw[42:],
+                         raw[:7], raw[7:14], self.error)
+        self._dq_meas = state.dq
+        violation = self._limit_violation() if scan == BEYOND else None
         if violation is not None:
             # The measurement shows the violating state; the brake acts from here on.
             self._abort(violation)
             state.error = violation
         return state
 
-    def _check_limits(self, raw):
-        """Name of the velocity/position abort this state calls for, or None.
-
-        ``raw`` starts with (q, dq) of the tick. Raises SimulationError on divergence (a non-finite
-        state) whatever the abort flags.
-        """
-        # Both limits normalised to +-1 in one buffer (two ufuncs over q and dq together), then one
-        # max/min over a Python list: ndarray reductions cost several times more on 14 elements.
-        np.multiply(raw[:14], _LIMIT_SCALE, out=self._limits)
-        self._limits -= _LIMIT_OFFSET
-        scaled = self._limits.tolist()
-        # With the arm frozen the payload can diverge alone, so then the whole state is checked.
-        total = sum(scaled) + (sum(self._qvel_all.tolist()) if self._any_frozen else 0.0)
-        if not math.isfinite(total):
-            raise SimulationError('the simulation diverged (non-finite joint state); the integrator '
-                                  'is unstable for this model at 1 ms, use integrator="discrete"')
-        if self.error is not None or not (max(scaled) > 1.0 or min(scaled) < -1.0):
-            return None
+    def _limit_violation(self):
+        """Name of the velocity/position abort the readout's normalised limits call for, or None."""
         if self._abort_velocity and np.abs(self._limits_v).max() > 1.0:
             return VELOCITY_ABORT
         # Outside a position limit and still moving outward: after a recovery the arm may be driven back.
@@ -367,18 +368,6 @@ class Fr3Sim(FlangeKinematics):
         self._brake_q = self._qpos7.copy()
         self._freeze_update()
 
-    def _measure(self, raw=None):
-        if raw is None:
-            raw = np.concatenate(self._raw_sources)
-        q_true, dq_true, tau, cmd = raw[:7], raw[7:14], raw[14:21], raw[21:]
-        q, dq = self._sensor.measure(q_true, dq_true)
-        self._dq_meas = dq
-        tau_j = tau + self._gravcomp7
-        for j in self._elastic:
-            # The link-side torque sensor: the transmission's spring and damper, plus gravity.
-            tau_j[j] = self._qfrc_spring.item(j) + self._qfrc_damper.item(j) + self._gravcomp7.item(j)
-        return SimState(self.data.time, q, dq, tau, cmd, tau_j, q_true, dq_true, self.error)
-
     def _init_transmission(self, joints):
         """Index the elastic joints' rotors, the strip's dofs and Gaz's friction (model built)."""
         m, d = self.model, self.data
@@ -388,7 +377,6 @@ class Fr3Sim(FlangeKinematics):
             self._rotor_of[j] = (int(m.jnt_qposadr[jid]), int(m.jnt_dofadr[jid]))
         self._elastic = list(joints.elastic_joints)
         self._n_strip = m.nq - 7 - len(self._rotor_of)
-        self._qfrc_spring, self._qfrc_damper = d.qfrc_spring, d.qfrc_damper
         self._qfrc_applied = d.qfrc_applied
         self._gaz = None
         if joints.friction == 'gaz':

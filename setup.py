@@ -18,9 +18,10 @@ setup(
         ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
         ('share/' + PACKAGE + '/config/plant', glob('config/plant/*.yaml')),
     ],
-    # The simulator's per-tick arithmetic in C (sim_bridge/_tick.c); the Python reference runs where
-    # it is not built. No fused multiply-add, so that it stays bit-identical to the reference.
-    ext_modules=[Extension('sim_bridge._tick', ['sim_bridge/_tick.c'],
+    # The simulator's per-tick arithmetic in C (sim_bridge/_tick.c). Optional: where no compiler or
+    # Python headers are found the build goes on and the Python reference runs, at about half the
+    # simulator's speed. No fused multiply-add, so that it stays bit-identical to the reference.
+    ext_modules=[Extension('sim_bridge._tick', ['sim_bridge/_tick.c'], optional=True,
                            extra_compile_args=['-O2', '-ffp-contract=off', '-std=c11'])],
     python_requires='>=3.10',
     install_requires=[

@@ -31,8 +31,10 @@ FR3_YAML = REPO / 'config' / 'franka' / 'fr3_controller.yaml'
 # for it where the system Python cannot import rclpy (installed into the route's venv).
 ROS_STAND_IN = ('ros-jazzy-rclpy', 'ros-jazzy-common-interfaces', 'ros-jazzy-rmw-fastrtps-cpp')
 APT_TO_PYPI = {'python3-yaml': 'pyyaml'}   # apt name -> PyPI name where they differ
+# '*.so': the route compiles the simulator's kernels itself (an in-place build of this checkout
+# would otherwise ride along).
 NOT_COPIED = ('.git', '.venv', 'results', 'bench', 'build', 'install', 'log', '__pycache__',
-              '*.egg-info', '.pytest_cache', '.hypothesis')
+              '*.egg-info', '.pytest_cache', '.hypothesis', '*.so')
 NODE_OF_EXECUTABLE = {'ifir_bridge': 'bridge', 'ifir_controller': 'controller', 'ifir_probe': 'probe',
                       'ifir_trainer': 'trainer'}
 
@@ -304,6 +306,16 @@ def _sourced(route, command):
 def test_package_imports_from_the_install_tree(route):
     out = _run(_sourced(route, f'{route["venv"]}/bin/python -c '
                                '"import ifir_ros, sim_bridge; print(ifir_ros.__file__)"'), [],
+               cwd=route['ws'])
+    assert Path(out.stdout.strip()).is_relative_to(route['prefix'])
+
+
+@pytest.mark.slow
+def test_colcon_builds_the_simulator_kernels(route):
+    # setup.py's optional extension: colcon compiles it into the install tree (this machine has gcc
+    # and the Python headers, as a ROS machine with python3-dev does).
+    out = _run(_sourced(route, f'{route["venv"]}/bin/python -c '
+                               '"from sim_bridge import readout; print(readout._tick.__file__)"'), [],
                cwd=route['ws'])
     assert Path(out.stdout.strip()).is_relative_to(route['prefix'])
 

@@ -1,7 +1,7 @@
 """The report names the simulated plant as it ran, after the ``plant`` choice."""
 import yaml
 
-from ifir_ros.experiment.report import plant_line
+from ifir_ros.experiment.report import changed_load_caveat, plant_line
 from ifir_ros.experiment.run import load_setup
 
 
@@ -23,3 +23,13 @@ def test_ideal_plant_line_turns_every_effect_off_and_cartesian_has_no_plate():
     assert 'plate 0.03 m wide x 3 mm' in line          # the bridge parameters of the config
     assert 'command delay 0 tick(s)' in line and 'ideal torque loop' in line and 'rigid joints' in line
     assert 'plate' not in plant_line(load_setup('cartesian_mimo_mr1'))
+
+
+def test_the_prediction_says_when_the_evaluation_is_not_on_the_probed_load():
+    caveat = changed_load_caveat(load_setup('joint_dynamics_change'))
+    assert 'the 100 cm strip' in caveat and 'the 57 cm strip' in caveat
+    assert 'cannot foresee the change' in caveat
+    offset = changed_load_caveat(load_setup('cartesian_mimo_offset'))
+    assert 'pose `cartesian_train`' in offset and 'pose `cartesian_offset`' in offset
+    assert changed_load_caveat(load_setup('joint_nominal')) == ''
+    assert changed_load_caveat(load_setup('joint_retrained')) == ''

@@ -100,7 +100,7 @@ def write_report(outcome, out_dir):
                      + ' / '.join('—' if st[c] is None else ('yes' if st[c] else 'NO') for c in NAMES)
                      + f' | {_fmt(paper.get("pid"))} | {_fmt(paper.get("ifir"))} | '
                      f'{_fmt(paper.get("improvement_pct"), 1)} |')
-    lines += ['', *prediction_lines(res), '', *comparison_notes(res), '', '## Controllers', '',
+    lines += ['', *prediction_lines(res, setup), '', *comparison_notes(res), '', '## Controllers', '',
               '| controller | training [s] | solver | certified passive | min eig F (grid) | bound on [0, π] |',
               '|---|---|---|---|---|---|']
     for name, spec in outcome.specs.items():
@@ -145,13 +145,13 @@ def plant_line(setup):
     return f'Simulated plant: `{v["plant"]}` ({origin[v["plant"]]}): ' + '; '.join(effects) + '.'
 
 
-def prediction_lines(res):
+def prediction_lines(res, setup):
     """The NRMSE the trainer predicted from the probe data beside what the simulation measured."""
     lines = ['## Predicted before the evaluation (from the probe data alone)', '',
              'A first-order ARX plant model fitted to the probe record, corrected to the frequency '
              'response measured at the probe\'s lines where the record is periodic in steady state '
              '(`core/prediction.py`), in closed loop at 1 kHz with each trained controller at its own '
-             'rate on the same references.', '',
+             'rate on the same references.' + changed_load_caveat(setup), '',
              '| profile | PID predicted | PID measured | iFIR predicted | iFIR measured | '
              'iFIR unconstrained predicted | measured |', '|' + '---|' * 7]
     warnings = []
@@ -169,6 +169,21 @@ def prediction_lines(res):
             warnings.append(f'**Warning:** the passive iFIR was predicted to lose to the PID on '
                             f'`{row["profile"]}`.')
     return lines + ([''] + warnings if warnings else [])
+
+
+def changed_load_caveat(setup):
+    """A sentence when the evaluation's load or pose is not the probed one, else ''."""
+    train, evaluated = setup.phase('train'), setup.phase('eval')
+    if train == evaluated:
+        return ''
+    return (f' The probe ran with {_phase_text(train)} and the evaluation with {_phase_text(evaluated)}: '
+            'the prediction is that of the probed plant, so it cannot foresee the change.')
+
+
+def _phase_text(phase):
+    load = (f'the {phase["strip_length"] * 100:g} cm strip' if phase['payload'] == 'strip'
+            else f'payload `{phase["payload"]}`')
+    return f'{load} at pose `{phase["pose"]}`'
 
 
 def exp_band(data):

@@ -376,18 +376,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 2.4207
+  seconds: 1.7486
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 12.614412804736515
   rounds: 2
   gram_condition: 4014867.166537674
   timings:
-    resample: 0.00494
-    virtual_error: 0.00906
-    gram: 0.0934
-    solve: 1.79748
-    cuts: 0.11484
-    certificate: 0.401
+    resample: 0.00271
+    virtual_error: 0.00356
+    gram: 0.05342
+    solve: 1.24061
+    cuts: 0.109
+    certificate: 0.33925
   objective_lower_bound: 12.613659596213129
-  eps_selection_seconds: 2.4767
+  eps_selection_seconds: 1.7802

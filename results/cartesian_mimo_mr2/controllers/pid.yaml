@@ -20,11 +20,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0154
+  seconds: 0.0083
   solver: pid_vrft
   objective: 23.55056242680462
   fit_ts: 0.005
   timings:
-    resample: 0.00393
-    virtual_error: 0.00605
-    solve: 0.00541
+    resample: 0.00251
+    virtual_error: 0.003
+    solve: 0.00275

@@ -374,18 +374,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 2.3475
+  seconds: 1.9243
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 16.60041351124877
   rounds: 2
   gram_condition: 49836.94790735728
   timings:
-    resample: 0.00373
-    virtual_error: 0.00507
-    gram: 0.07696
-    solve: 1.95651
-    cuts: 0.12985
-    certificate: 0.17538
+    resample: 0.00316
+    virtual_error: 0.00856
+    gram: 0.08655
+    solve: 1.63867
+    cuts: 0.06958
+    certificate: 0.11774
   objective_lower_bound: 16.59975676847405
-  eps_selection_seconds: 5.1494
+  eps_selection_seconds: 4.1443

@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0178
+  seconds: 0.0208
   solver: pid_vrft
   objective: 13.220581515819688
   fit_ts: 0.005
   timings:
-    resample: 0.00379
-    virtual_error: 0.005
-    solve: 0.00904
+    resample: 0.00323
+    virtual_error: 0.00477
+    solve: 0.01284

@@ -512,52 +512,52 @@ passivity:
   bound: 161.9643511470359
   grid: 65536
 training:
-  seconds: 0.4479
+  seconds: 0.5219
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.1971
+    seconds: 0.2471
     solver: daqp/dual
     status: certified
     objective: 45.44948550877024
     rounds: 8
     gram_condition: 89839.02048672286
     timings:
-      resample: 0.0008
-      virtual_error: 0.00363
-      gram: 0.028
-      solve: 0.11648
-      cuts: 0.04465
-      certificate: 0.00356
-    eps_selection_seconds: 0.6706
+      resample: 0.00088
+      virtual_error: 0.00581
+      gram: 0.02848
+      solve: 0.15574
+      cuts: 0.05204
+      certificate: 0.00411
+    eps_selection_seconds: 0.7926
   - samples: 9000
-    seconds: 0.1445
+    seconds: 0.1609
     solver: daqp/dual
     status: certified
     objective: 0.8652344513487915
     rounds: 6
     gram_condition: 214372.4829433484
     timings:
-      resample: 0.00079
-      virtual_error: 0.00375
-      gram: 0.02814
-      solve: 0.07189
-      cuts: 0.03621
-      certificate: 0.00372
-    eps_selection_seconds: 1.618
+      resample: 0.00095
+      virtual_error: 0.004
+      gram: 0.02795
+      solve: 0.08718
+      cuts: 0.03662
+      certificate: 0.00417
+    eps_selection_seconds: 1.8588
   - samples: 9000
-    seconds: 0.1063
+    seconds: 0.1139
     solver: daqp/dual
     status: certified
     objective: 3.273975388410516
     rounds: 6
     gram_condition: 190206.42399628856
     timings:
-      resample: 0.00072
-      virtual_error: 0.00402
-      gram: 0.02725
-      solve: 0.04127
-      cuts: 0.0296
-      certificate: 0.00344
-    eps_selection_seconds: 1.5075
+      resample: 0.00081
+      virtual_error: 0.0036
+      gram: 0.0277
+      solve: 0.04713
+      cuts: 0.03072
+      certificate: 0.00393
+    eps_selection_seconds: 1.6789

@@ -14,34 +14,34 @@ passivity:
   bound: 167.05488688574115
   grid: 0
 training:
-  seconds: 0.0178
+  seconds: 0.0196
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0061
+    seconds: 0.0067
     solver: pid_vrft
     objective: 11.575906571825387
     fit_ts: 0.005
     timings:
-      resample: 0.00109
-      virtual_error: 0.00362
-      solve: 0.00138
+      resample: 0.00102
+      virtual_error: 0.00418
+      solve: 0.00152
   - samples: 11994
-    seconds: 0.0056
+    seconds: 0.0067
     solver: pid_vrft
     objective: 1.212368105874596
     fit_ts: 0.005
     timings:
-      resample: 0.00095
-      virtual_error: 0.00331
-      solve: 0.00136
+      resample: 0.00109
+      virtual_error: 0.00412
+      solve: 0.00147
   - samples: 11994
-    seconds: 0.0061
+    seconds: 0.0062
     solver: pid_vrft
     objective: 3.784511659462118
     fit_ts: 0.005
     timings:
-      resample: 0.00098
-      virtual_error: 0.00351
-      solve: 0.00163
+      resample: 0.00101
+      virtual_error: 0.00377
+      solve: 0.00141

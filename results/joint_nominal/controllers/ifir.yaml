@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.1041
+  seconds: 0.1151
   solver: daqp/dual
   status: certified
   objective: 0.7598604761218024
   rounds: 6
   gram_condition: 4595929.547308772
   timings:
-    resample: 0.0018
+    resample: 0.00166
     virtual_error: 0.00139
-    gram: 0.01733
-    solve: 0.04447
-    cuts: 0.03569
-    certificate: 0.00347
-  eps_selection_seconds: 2.3583
+    gram: 0.02068
+    solve: 0.05231
+    cuts: 0.03477
+    certificate: 0.00426
+  eps_selection_seconds: 2.4939

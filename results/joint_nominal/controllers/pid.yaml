@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0062
+  seconds: 0.0054
   solver: pid_vrft
   objective: 1.7808464319094133
   fit_ts: 0.005
   timings:
-    resample: 0.00199
-    virtual_error: 0.0015
-    solve: 0.00274
+    resample: 0.00179
+    virtual_error: 0.00132
+    solve: 0.00233

@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.1113
+  seconds: 0.1265
   solver: daqp/dual
   status: certified
   objective: 0.07990519649300291
   rounds: 6
   gram_condition: 4584573.282244771
   timings:
-    resample: 0.00151
-    virtual_error: 0.0011
-    gram: 0.01481
-    solve: 0.05513
-    cuts: 0.03516
-    certificate: 0.00362
-  eps_selection_seconds: 2.8473
+    resample: 0.00164
+    virtual_error: 0.00134
+    gram: 0.01886
+    solve: 0.06481
+    cuts: 0.03526
+    certificate: 0.00456
+  eps_selection_seconds: 3.3912

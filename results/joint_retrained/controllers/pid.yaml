@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0045
+  seconds: 0.0058
   solver: pid_vrft
   objective: 0.42854856433994787
   fit_ts: 0.005
   timings:
-    resample: 0.00156
-    virtual_error: 0.00103
-    solve: 0.00189
+    resample: 0.00187
+    virtual_error: 0.00143
+    solve: 0.00249

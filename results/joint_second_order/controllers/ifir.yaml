@@ -139,17 +139,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.1113
+  seconds: 0.1166
   solver: daqp/dual
   status: certified
   objective: 1.3206193899324548
   rounds: 8
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.00212
-    virtual_error: 0.0022
-    gram: 0.02236
-    solve: 0.03415
-    cuts: 0.04729
-    certificate: 0.00319
-  eps_selection_seconds: 1.7579
+    resample: 0.00179
+    virtual_error: 0.00209
+    gram: 0.0231
+    solve: 0.03811
+    cuts: 0.04704
+    certificate: 0.00449
+  eps_selection_seconds: 1.8066

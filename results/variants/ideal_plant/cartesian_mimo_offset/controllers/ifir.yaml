@@ -374,18 +374,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 3.5755
+  seconds: 2.4333
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 16.885994182272675
   rounds: 2
   gram_condition: 47467.945172330335
   timings:
-    resample: 0.00388
-    virtual_error: 0.00568
-    gram: 0.08262
-    solve: 3.25526
-    cuts: 0.06407
-    certificate: 0.16404
+    resample: 0.00359
+    virtual_error: 0.00806
+    gram: 0.08673
+    solve: 2.12655
+    cuts: 0.08024
+    certificate: 0.1281
   objective_lower_bound: 16.885384017143448
-  eps_selection_seconds: 11.4893
+  eps_selection_seconds: 6.9759

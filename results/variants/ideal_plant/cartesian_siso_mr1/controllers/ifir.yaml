@@ -512,52 +512,52 @@ passivity:
   bound: 168.65355356181567
   grid: 65536
 training:
-  seconds: 1.3022
+  seconds: 1.4586
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.3383
+    seconds: 0.4059
     solver: daqp/dual
     status: certified
     objective: 45.07732323462326
     rounds: 8
     gram_condition: 80600.2139660143
     timings:
-      resample: 0.00074
-      virtual_error: 0.00325
-      gram: 0.02813
-      solve: 0.24607
-      cuts: 0.05571
-      certificate: 0.00442
-    eps_selection_seconds: 0.7985
+      resample: 0.00069
+      virtual_error: 0.00501
+      gram: 0.02832
+      solve: 0.30305
+      cuts: 0.06437
+      certificate: 0.00448
+    eps_selection_seconds: 0.9067
   - samples: 9000
-    seconds: 0.7227
+    seconds: 0.7936
     solver: daqp/dual
     status: certified
     objective: 6.149672650581449
     rounds: 13
     gram_condition: 205002.39714433107
     timings:
-      resample: 0.00091
-      virtual_error: 0.00451
-      gram: 0.02955
-      solve: 0.57599
-      cuts: 0.10762
-      certificate: 0.00409
-    eps_selection_seconds: 1.8506
+      resample: 0.00073
+      virtual_error: 0.00326
+      gram: 0.0291
+      solve: 0.65492
+      cuts: 0.10117
+      certificate: 0.0044
+    eps_selection_seconds: 2.3521
   - samples: 9000
-    seconds: 0.2412
+    seconds: 0.2591
     solver: daqp/dual
     status: certified
     objective: 3.1849239419792865
     rounds: 6
     gram_condition: 180868.30996872825
     timings:
-      resample: 0.00075
-      virtual_error: 0.00354
-      gram: 0.02788
-      solve: 0.16271
-      cuts: 0.04202
-      certificate: 0.00431
-    eps_selection_seconds: 2.1051
+      resample: 0.00076
+      virtual_error: 0.00364
+      gram: 0.03418
+      solve: 0.17746
+      cuts: 0.03861
+      certificate: 0.00447
+    eps_selection_seconds: 2.3663

@@ -14,34 +14,34 @@ passivity:
   bound: 167.39612642007117
   grid: 0
 training:
-  seconds: 0.0213
+  seconds: 0.0171
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0068
+    seconds: 0.0056
     solver: pid_vrft
     objective: 11.295383805305727
     fit_ts: 0.005
     timings:
-      resample: 0.00103
-      virtual_error: 0.00422
-      solve: 0.00158
+      resample: 0.00092
+      virtual_error: 0.00339
+      solve: 0.00134
   - samples: 11994
-    seconds: 0.008
+    seconds: 0.0055
     solver: pid_vrft
     objective: 1.1903921924322352
     fit_ts: 0.005
     timings:
-      resample: 0.00125
-      virtual_error: 0.00503
-      solve: 0.00169
+      resample: 0.00096
+      virtual_error: 0.00328
+      solve: 0.0013
   - samples: 11994
-    seconds: 0.0065
+    seconds: 0.006
     solver: pid_vrft
     objective: 3.6140796627734653
     fit_ts: 0.005
     timings:
-      resample: 0.00102
-      virtual_error: 0.00406
-      solve: 0.00146
+      resample: 0.00111
+      virtual_error: 0.00358
+      solve: 0.00127

@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.1094
+  seconds: 0.173
   solver: daqp/dual
   status: certified
   objective: 0.09007579282288272
   rounds: 5
   gram_condition: 1102010.0110866972
   timings:
-    resample: 0.00185
-    virtual_error: 0.00156
-    gram: 0.01872
-    solve: 0.05232
-    cuts: 0.03186
-    certificate: 0.0031
-  eps_selection_seconds: 3.8582
+    resample: 0.00479
+    virtual_error: 0.00326
+    gram: 0.04162
+    solve: 0.0805
+    cuts: 0.03867
+    certificate: 0.0042
+  eps_selection_seconds: 3.301

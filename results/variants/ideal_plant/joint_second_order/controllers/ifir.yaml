@@ -139,17 +139,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.3037
+  seconds: 0.4225
   solver: daqp/dual
   status: certified
   objective: 0.13816072834090412
   rounds: 11
   gram_condition: 301624757.45324826
   timings:
-    resample: 0.00173
-    virtual_error: 0.00154
-    gram: 0.01688
-    solve: 0.08028
-    cuts: 0.06218
-    certificate: 0.1411
-  eps_selection_seconds: 1.2332
+    resample: 0.00164
+    virtual_error: 0.00166
+    gram: 0.02743
+    solve: 0.16369
+    cuts: 0.08136
+    certificate: 0.14669
+  eps_selection_seconds: 1.2496

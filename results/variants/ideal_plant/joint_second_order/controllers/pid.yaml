@@ -22,5 +22,5 @@ training:
   fit_ts: 0.005
   timings:
     resample: 0.00173
-    virtual_error: 0.00159
-    solve: 0.00235
+    virtual_error: 0.00163
+    solve: 0.00233

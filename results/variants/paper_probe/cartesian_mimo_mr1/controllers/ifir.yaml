@@ -374,17 +374,17 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.5931
+  seconds: 1.7999
   solver: 'auto: daqp/dual, then ipm'
   status: certified
   objective: 9.7388124758021
   rounds: 2
   gram_condition: 373819.42691105
   timings:
-    resample: 0.00481
-    virtual_error: 0.00769
-    gram: 0.10431
-    solve: 1.2886
-    cuts: 0.09348
-    certificate: 0.09422
+    resample: 0.00304
+    virtual_error: 0.0153
+    gram: 0.10107
+    solve: 1.56066
+    cuts: 0.05502
+    certificate: 0.06479
   objective_lower_bound: 9.736251892758233

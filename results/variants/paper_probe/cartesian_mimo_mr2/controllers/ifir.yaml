@@ -375,17 +375,17 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.6475
+  seconds: 1.6684
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 9.72545285742434
   rounds: 2
   gram_condition: 10662286.2807301
   timings:
-    resample: 0.00295
-    virtual_error: 0.00392
-    gram: 0.06091
-    solve: 1.28959
-    cuts: 0.11734
-    certificate: 0.1728
+    resample: 0.00359
+    virtual_error: 0.00457
+    gram: 0.07761
+    solve: 1.32287
+    cuts: 0.12452
+    certificate: 0.13527
   objective_lower_bound: 9.723015000668397

@@ -512,49 +512,49 @@ passivity:
   bound: 84.98788578481589
   grid: 65536
 training:
-  seconds: 0.4356
+  seconds: 0.5772
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.0426
+    seconds: 0.0582
     solver: daqp/dual
     status: certified
     objective: 8.461137695701936
     rounds: 4
     gram_condition: 2473954.422004051
     timings:
-      resample: 0.00089
-      virtual_error: 0.00373
-      gram: 0.02157
-      solve: 0.00598
-      cuts: 0.00741
-      certificate: 0.00299
+      resample: 0.00132
+      virtual_error: 0.00652
+      gram: 0.02981
+      solve: 0.00679
+      cuts: 0.00829
+      certificate: 0.00546
   - samples: 9000
-    seconds: 0.2184
+    seconds: 0.3247
     solver: daqp/dual
     status: certified
     objective: 0.9484038425996388
     rounds: 8
     gram_condition: 3534890.461095592
     timings:
-      resample: 0.00061
-      virtual_error: 0.00267
-      gram: 0.0238
-      solve: 0.14378
-      cuts: 0.0452
-      certificate: 0.00234
+      resample: 0.00085
+      virtual_error: 0.00541
+      gram: 0.03183
+      solve: 0.22319
+      cuts: 0.05972
+      certificate: 0.0037
   - samples: 9000
-    seconds: 0.1746
+    seconds: 0.1943
     solver: daqp/dual
     status: certified
     objective: 2.6769857555798047
     rounds: 6
     gram_condition: 3591719.389769152
     timings:
-      resample: 0.0005
-      virtual_error: 0.00203
-      gram: 0.02246
-      solve: 0.10961
-      cuts: 0.03542
-      certificate: 0.00462
+      resample: 0.00074
+      virtual_error: 0.00364
+      gram: 0.0271
+      solve: 0.11892
+      cuts: 0.04036
+      certificate: 0.00355

@@ -14,34 +14,34 @@ passivity:
   bound: 176.36561278485138
   grid: 0
 training:
-  seconds: 0.0147
+  seconds: 0.0181
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0048
+    seconds: 0.0061
     solver: pid_vrft
     objective: 9.062585944061723
     fit_ts: 0.005
     timings:
-      resample: 0.00084
-      virtual_error: 0.00282
-      solve: 0.00117
+      resample: 0.00108
+      virtual_error: 0.00341
+      solve: 0.00158
   - samples: 11994
-    seconds: 0.0046
+    seconds: 0.0063
     solver: pid_vrft
     objective: 1.4642765701378018
     fit_ts: 0.005
     timings:
-      resample: 0.00091
-      virtual_error: 0.00239
-      solve: 0.00127
+      resample: 0.0009
+      virtual_error: 0.00391
+      solve: 0.00153
   - samples: 11994
-    seconds: 0.0053
+    seconds: 0.0057
     solver: pid_vrft
     objective: 2.891920646352724
     fit_ts: 0.005
     timings:
-      resample: 0.00081
-      virtual_error: 0.00315
-      solve: 0.00138
+      resample: 0.00087
+      virtual_error: 0.00345
+      solve: 0.00142

@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0077
+  seconds: 0.0092
   solver: pid_vrft
   objective: 0.01826840930507974
   fit_ts: 0.005
   timings:
-    resample: 0.00266
-    virtual_error: 0.00186
-    solve: 0.00318
+    resample: 0.00329
+    virtual_error: 0.00195
+    solve: 0.00393

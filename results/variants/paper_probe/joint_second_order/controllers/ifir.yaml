@@ -139,16 +139,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 1.7376
+  seconds: 1.4855
   solver: daqp/dual
   status: certified
   objective: 1.9893380406916987
   rounds: 21
   gram_condition: 33009076.753369536
   timings:
-    resample: 0.00165
-    virtual_error: 0.00161
-    gram: 0.01732
-    solve: 0.92496
-    cuts: 0.17795
-    certificate: 0.6141
+    resample: 0.00229
+    virtual_error: 0.00139
+    gram: 0.01576
+    solve: 0.89395
+    cuts: 0.13853
+    certificate: 0.43356

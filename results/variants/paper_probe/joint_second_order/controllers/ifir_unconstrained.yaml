@@ -139,15 +139,15 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0329
+  seconds: 0.029
   solver: cholesky
   status: unconstrained
   objective: 0.6358210888402455
   rounds: 1
   gram_condition: 33009076.753369536
   timings:
-    resample: 0.00165
-    virtual_error: 0.00161
-    gram: 0.01732
-    solve: 0.00809
-    certificate: 0.00426
+    resample: 0.00229
+    virtual_error: 0.00139
+    gram: 0.01576
+    solve: 0.00633
+    certificate: 0.00327

@@ -302,22 +302,25 @@ def _sourced(route, command):
     return ['bash', '-c', f'source {route["ws"]}/install/setup.bash && {command}']
 
 
+def _installed_file(route, statement, module):
+    """Where ``module`` loads from in the sourced install tree, after ``statement``."""
+    out = _run(_sourced(route, f'{route["venv"]}/bin/python -c "{statement}; print({module}.__file__)"'), [],
+               cwd=route['ws'])
+    return Path(out.stdout.strip())
+
+
 @pytest.mark.slow
 def test_package_imports_from_the_install_tree(route):
-    out = _run(_sourced(route, f'{route["venv"]}/bin/python -c '
-                               '"import ifir_ros, sim_bridge; print(ifir_ros.__file__)"'), [],
-               cwd=route['ws'])
-    assert Path(out.stdout.strip()).is_relative_to(route['prefix'])
+    path = _installed_file(route, 'import ifir_ros, sim_bridge', 'ifir_ros')
+    assert path.is_relative_to(route['prefix'])
 
 
 @pytest.mark.slow
 def test_colcon_builds_the_simulator_kernels(route):
     # setup.py's optional extension: colcon compiles it into the install tree (this machine has gcc
     # and the Python headers, as a ROS machine with python3-dev does).
-    out = _run(_sourced(route, f'{route["venv"]}/bin/python -c '
-                               '"from sim_bridge import readout; print(readout._tick.__file__)"'), [],
-               cwd=route['ws'])
-    assert Path(out.stdout.strip()).is_relative_to(route['prefix'])
+    path = _installed_file(route, 'from sim_bridge import readout', 'readout._tick')
+    assert path.is_relative_to(route['prefix']) and path.suffix == '.so'
 
 
 @pytest.mark.slow

@@ -240,8 +240,10 @@ def test_bridge_paused_then_controller_killed_and_restarted(tmp_path, ros):
             during = rec.commands_sent(after=t_stop)
             return (len(during) >= 10 and all(np.array_equal(c, during[-1]) for c in during[-10:])
                     and any(s.level == DiagnosticStatus.ERROR for s in diags))
-        # Within the bridge's 1 s command timeout, so that it resumes without an abort.
-        ok = _spin_publishing(graph, send, 0.4, 0.8, until=settled)
+        # The pause may outlast the bridge's 1 s command timeout: a bridge that wakes that late takes
+        # the pause for its own (a host pause), skips the ticks and does not abort. 2.5 s, because
+        # with both cores busy and CPU stolen the controller once took more than 0.8 s to settle.
+        ok = _spin_publishing(graph, send, 0.4, 2.5, until=settled)
         bridge.send_signal(signal.SIGCONT)
         assert ok
         safe = rec.commands_sent(after=t_stop)[-1]

@@ -23,6 +23,9 @@ from ifir_ros.runtime.scheduling import normal_scheduling
 __all__ = ['RecordWriter', 'die_with_parent']
 
 _PR_SET_PDEATHSIG = 1
+# The signals that end the writer after the node's death (SIGTERM from the kernel, SIGALRM from the
+# drain's deadline). They raise _NodeGone, and may do so only while the writer waits for an item.
+_DEATH_SIGNALS = {signal.SIGTERM, signal.SIGALRM}
 _DRAIN_SECONDS = 15    # [s] after the node's death, for the samples already in the pipe
 _START_TIMEOUT = 60.0  # [s] for the writer to start (imports) before the node gives up
 
@@ -74,7 +77,7 @@ def _serve(out_dir, npz_path, items, done, written):
             while True:
                 kind, *args = items.get(timeout=0.2)
                 if kind == 'samples':
-                    _apply(recorder, kind, args)
+                    _apply_whole(recorder, kind, args)
         except (_NodeGone, queue.Empty):
             pass
         finally:
@@ -93,7 +96,7 @@ def _take_items(recorder, items, done, written):
         kind, *args = items.get()
         try:
             if failed is None:
-                _apply(recorder, kind, args)
+                _apply_whole(recorder, kind, args)
         except Exception as exc:  # noqa: BLE001 - keep taking items; the node learns why at close
             failed = f'{type(exc).__name__}: {exc}'
         if kind == 'samples':
@@ -102,6 +105,18 @@ def _take_items(recorder, items, done, written):
         if kind == 'close':
             done.put(('error', failed) if failed else ('closed', str(recorder.npz_path)))
             return
+
+
+def _apply_whole(recorder, kind, args):
+    """`_apply` with the death signals held until it returns: the node's death interrupts the wait
+    for the next item, never the writing of one. (Raised inside a roll, after its MCAP file was
+    written but before its samples left the pending chunk, it had the drain write that chunk a
+    second time, so the bag and the .npz disagreed.)"""
+    signal.pthread_sigmask(signal.SIG_BLOCK, _DEATH_SIGNALS)
+    try:
+        _apply(recorder, kind, args)
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _DEATH_SIGNALS)
 
 
 def _apply(recorder, kind, args):

@@ -23,9 +23,6 @@ from ifir_ros.runtime.scheduling import normal_scheduling
 __all__ = ['RecordWriter', 'die_with_parent']
 
 _PR_SET_PDEATHSIG = 1
-# The signals that end the writer after the node's death (SIGTERM from the kernel, SIGALRM from the
-# drain's deadline). They raise _NodeGone, and may do so only while the writer waits for an item.
-_DEATH_SIGNALS = {signal.SIGTERM, signal.SIGALRM}
 _DRAIN_SECONDS = 15    # [s] after the node's death, for the samples already in the pipe
 _START_TIMEOUT = 60.0  # [s] for the writer to start (imports) before the node gives up
 
@@ -34,8 +31,34 @@ class _NodeGone(BaseException):
     """The node that owns this helper process died (SIGKILL included)."""
 
 
-def _raise_node_gone(signum, frame):
-    raise _NodeGone()
+class _Death:
+    """Handler of the node's death (SIGTERM, from the kernel) and of the drain's deadline (SIGALRM).
+
+    The signal is noted at once but raised as `_NodeGone` only while the writer waits for an item
+    (`get`), never while it writes one. Raised inside a roll, after its MCAP file was written and
+    before its samples left the pending chunk, it had the drain write that chunk a second time, so
+    the bag and the .npz of one record disagreed. Python runs the handler in the main thread
+    between bytecodes, so the flags need no lock.
+    """
+
+    def __init__(self):
+        self.seen = False
+        self.waiting = False
+
+    def __call__(self, signum, frame):
+        self.seen = True
+        if self.waiting:
+            raise _NodeGone()
+
+    def get(self, items, timeout=None):
+        """The next item, or `_NodeGone` when the signal came (before or during the wait)."""
+        self.waiting = True
+        try:
+            if self.seen:
+                raise _NodeGone()
+            return items.get(timeout=timeout)
+        finally:
+            self.waiting = False
 
 
 def die_with_parent(sig=signal.SIGTERM):
@@ -54,7 +77,8 @@ def die_with_parent(sig=signal.SIGTERM):
 
 def _serve(out_dir, npz_path, items, done, written):
     """Writer process: apply the node's items to a `ProbeRecorder` until ``close``."""
-    signal.signal(signal.SIGTERM, _raise_node_gone)
+    death = _Death()
+    signal.signal(signal.SIGTERM, death)
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the node's Ctrl-C is the node's to handle
     die_with_parent()
     normal_scheduling()
@@ -66,18 +90,19 @@ def _serve(out_dir, npz_path, items, done, written):
         return
     done.put(('ready', os.getpid()))
     try:
-        _take_items(recorder, items, done, written)
+        _take_items(recorder, items, done, written, death)
     except _NodeGone:
         # The node was killed: keep every sample it handed over, then end. A message it was
         # killed in the middle of writing never completes, so the drain has a deadline.
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        signal.signal(signal.SIGALRM, _raise_node_gone)
+        deadline = _Death()
+        signal.signal(signal.SIGALRM, deadline)
         signal.alarm(_DRAIN_SECONDS)
         try:
             while True:
-                kind, *args = items.get(timeout=0.2)
+                kind, *args = deadline.get(items, timeout=0.2)
                 if kind == 'samples':
-                    _apply_whole(recorder, kind, args)
+                    _apply(recorder, kind, args)
         except (_NodeGone, queue.Empty):
             pass
         finally:
@@ -90,13 +115,13 @@ def _serve(out_dir, npz_path, items, done, written):
         signal.signal(signal.SIGALRM, signal.SIG_IGN)
 
 
-def _take_items(recorder, items, done, written):
+def _take_items(recorder, items, done, written, death):
     failed = None
     while True:
-        kind, *args = items.get()
+        kind, *args = death.get(items)
         try:
             if failed is None:
-                _apply_whole(recorder, kind, args)
+                _apply(recorder, kind, args)
         except Exception as exc:  # noqa: BLE001 - keep taking items; the node learns why at close
             failed = f'{type(exc).__name__}: {exc}'
         if kind == 'samples':
@@ -105,18 +130,6 @@ def _take_items(recorder, items, done, written):
         if kind == 'close':
             done.put(('error', failed) if failed else ('closed', str(recorder.npz_path)))
             return
-
-
-def _apply_whole(recorder, kind, args):
-    """`_apply` with the death signals held until it returns: the node's death interrupts the wait
-    for the next item, never the writing of one. (Raised inside a roll, after its MCAP file was
-    written but before its samples left the pending chunk, it had the drain write that chunk a
-    second time, so the bag and the .npz disagreed.)"""
-    signal.pthread_sigmask(signal.SIG_BLOCK, _DEATH_SIGNALS)
-    try:
-        _apply(recorder, kind, args)
-    finally:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, _DEATH_SIGNALS)
 
 
 def _apply(recorder, kind, args):

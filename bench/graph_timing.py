@@ -25,17 +25,10 @@ import numpy as np
 from ifir_ros.core.controller_spec import ControllerSpec
 from ifir_ros.interface.controller_file import save_controller
 from ifir_ros.interface.params import write_parameter_file
+from ifir_ros.runtime.scheduling import steal_seconds  # noqa: F401 (faults.py, soak.py use it from here)
 from ifir_ros.supervisor import Supervisor, fresh_domain_id, graph_env
 
 STOP_GRACE = 10.0   # [s] a node's clean shutdown (its last log line is read) before SIGKILL
-
-
-def steal_seconds():
-    """CPU time the hypervisor gave to others while this VM's vCPUs wanted it, summed over the
-    vCPUs (``steal`` of /proc/stat): a stall no scheduling priority inside the VM prevents."""
-    with open('/proc/stat') as f:
-        fields = f.readline().split()
-    return int(fields[8]) / os.sysconf('SC_CLK_TCK')
 
 
 def stamp_ns(stamp):

@@ -29,6 +29,7 @@ from ros_support import (Graph, Recorder, damps_a_recent_state, ifir_spec,  # no
                          save_controller, wait_stopped, write_params)
 from ifir_ros.nodes.common import COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, REFERENCE_QOS  # noqa: E402
 from ifir_ros.runtime.bridge import COMM_LOSS  # noqa: E402
+from ifir_ros.runtime.scheduling import steal_seconds  # noqa: E402
 from ifir_ros.interface.schemas import CONTROLLER_SCHEMA  # noqa: E402
 from ifir_ros.supervisor import graph_env, node_command  # noqa: E402
 
@@ -49,13 +50,6 @@ LENIENT = {'state_timeout': 0.2, 'stall_timeout': 0.5}
 # host once charged one 0.9 ms callback 21.7 ms. An inline load (hundreds of ms in every loading
 # window) still fails on a quiet host, and a stalled loop fails the rate checks whatever the steal.
 CALLBACK_CPU_BOUND = 0.010
-
-
-def stolen_seconds():
-    """CPU time the hypervisor has stolen from this VM so far, summed over its vCPUs [s]."""
-    with open('/proc/stat') as f:
-        fields = f.readline().split()
-    return int(fields[8]) / os.sysconf('SC_CLK_TCK')
 
 
 class Session:
@@ -270,13 +264,13 @@ def test_hot_swap_of_a_large_file_keeps_the_loop_commanding(tmp_path):
         for source, start in (('update', lambda: update.publish(String(data=big_update.read_text()))),
                               ('param', lambda: s.set_param('controller', 'controller_file',
                                                             str(big_param)))):
-            t0, steal0 = time.monotonic(), stolen_seconds()
+            t0, steal0 = time.monotonic(), steal_seconds()
             start()
             assert s.patrol(0.3, 120.0, until=lambda: f'(order 4000) from {source}' in s.graph.log(
                 'controller'))
             t1 = time.monotonic()
             s.patrol(0.3, 0.6, until=lambda: False)  # the diagnostics window that holds the swap
-            windows.append((source, t0, t1, s.controller_diags(since=t0), stolen_seconds() - steal0))
+            windows.append((source, t0, t1, s.controller_diags(since=t0), steal_seconds() - steal0))
         assert all(e == '' for e in s.errors[n_errors:]), s.errors
         assert s.track(0.3)  # the new law tracks
     finally:
@@ -452,11 +446,11 @@ def test_realtime_probe_rolls_never_stall_the_loop(tmp_path):
     try:
         s.graph.node.create_subscription(String, 'probe/done', lambda m: done.append(m.data),
                                          LATCHED_QOS)
-        steal0 = stolen_seconds()
+        steal0 = steal_seconds()
         s.graph.start('bridge')
         s.graph.start('probe')
         assert s.graph.spin_until(lambda: bool(done), 90)
-        stolen = stolen_seconds() - steal0
+        stolen = steal_seconds() - steal0
         assert all(e == '' for e in s.errors), s.errors
     finally:
         s.close()

@@ -3,11 +3,20 @@
 """Scheduling policy per thread (Linux keeps the policy and the niceness per thread).
 
 `set_realtime_priority` of the nodes raises every thread of a node to SCHED_FIFO; the helpers here
-bring a process, or the forked child about to become a node, back to normal scheduling.
+bring a process, or the forked child about to become a node, back to normal scheduling;
+`steal_seconds` measures the stalls that no policy inside a VM prevents.
 """
 import os
 
-__all__ = ['thread_ids', 'leave_realtime', 'normal_scheduling']
+__all__ = ['thread_ids', 'leave_realtime', 'normal_scheduling', 'steal_seconds']
+
+
+def steal_seconds():
+    """CPU time the hypervisor gave to others while this VM's vCPUs wanted it, summed over the
+    vCPUs (``steal`` of /proc/stat) [s]: a stall no scheduling priority inside the VM prevents."""
+    with open('/proc/stat') as f:
+        fields = f.readline().split()
+    return int(fields[8]) / os.sysconf('SC_CLK_TCK')
 
 
 def thread_ids():

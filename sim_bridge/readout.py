@@ -16,6 +16,9 @@ try:
 except ImportError:      # a source tree without the extension built: the reference runs
     _tick = None
 
+# Layout of ``out``: seven 7-vectors in this order (``_tick.c`` writes the same).
+Q_TRUE, DQ_TRUE, TAU, TAU_CMD, Q, DQ, TAU_J = (slice(7 * k, 7 * k + 7) for k in range(7))
+
 # What run() returns.
 DIVERGED = -1       # the state is not finite; nothing was measured
 WITHIN = 0          # measured; no limit is passed (or the robot is already in error)
@@ -45,8 +48,8 @@ class Readout:
     limits : (14,) ndarray
         The normalised positions, then velocities, of the last run.
     out : (49,) ndarray
-        Seven 7-vectors of the last run: the true q and dq, the applied torque, the held command,
-        the reported q and dq, the joint torque tau_J.
+        Seven 7-vectors of the last run (the slices ``Q_TRUE`` ... ``TAU_J``): the true q and dq,
+        the applied torque, the held command, the reported q and dq, the joint torque tau_J.
     """
 
     def __init__(self, views, limit_scale, limit_offset, sensor, elastic):
@@ -64,8 +67,9 @@ class Readout:
         reported as passed.
         """
         v, out = self.views, self.out
-        np.concatenate((v['qpos7'], v['qvel7']), out=out[:14])
-        np.multiply(out[:14], self.limit_scale, out=self.limits)
+        true_state = out[Q_TRUE.start:DQ_TRUE.stop]
+        np.concatenate((v['qpos7'], v['qvel7']), out=true_state)
+        np.multiply(true_state, self.limit_scale, out=self.limits)
         self.limits -= self.limit_offset
         scaled = self.limits.tolist()
         total = sum(scaled, 0.0)
@@ -73,11 +77,12 @@ class Readout:
             total += sum(v['qvel_all'].tolist(), 0.0)
         if not math.isfinite(total):
             return DIVERGED
-        out[14:21], out[21:28] = v['force7'], v['cmd']
-        self.sensor.measure(v['qpos7'], v['qvel7'], out[28:42])
-        tau_j = out[42:]
+        out[TAU], out[TAU_CMD] = v['force7'], v['cmd']
+        self.sensor.measure(v['qpos7'], v['qvel7'], out[Q.start:DQ.stop])
+        tau_j = out[TAU_J]
         np.add(v['force7'], v['gravcomp7'], out=tau_j)
         for j in self.elastic.tolist():
+            # The link-side torque sensor: the transmission's spring and damper, plus gravity.
             tau_j[j] = v['qfrc_spring'].item(j) + v['qfrc_damper'].item(j) + v['gravcomp7'].item(j)
         return BEYOND if not error_active and (max(scaled) > 1.0 or min(scaled) < -1.0) else WITHIN
 
@@ -106,5 +111,5 @@ class CompiledReadout:
 
     def __init__(self, kernel, reference):
         self.run = kernel.run
-        self.limits, self.out, self.sensor = reference.limits, reference.out, reference.sensor
+        self.limits, self.out = reference.limits, reference.out
         self.reference = reference

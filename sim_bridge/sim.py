@@ -24,7 +24,8 @@ from .mjcf import ModelOptions, fr3_mjcf
 from .params import AbortParams, JointParams, LoadParams, NoiseParams, PipelineParams
 from .measurement import JointSensor
 from .pipeline import TorquePipeline
-from .readout import BEYOND, DIVERGED, NEED_NOISE, make_readout
+from .readout import (BEYOND, DIVERGED, DQ, DQ_TRUE, NEED_NOISE, Q, Q_TRUE, TAU, TAU_CMD, TAU_J,
+                      make_readout)
 from .state import (COMM_ABORT, DISCONTINUITY_ABORT, POSITION_ABORT, VELOCITY_ABORT, SimState,
                     SimulationError, named_poses)
 from .strip import StripParams
@@ -327,11 +328,10 @@ class Fr3Sim(FlangeKinematics):
         if scan == DIVERGED:
             raise SimulationError('the simulation diverged (non-finite joint state); the integrator '
                                   'is unstable for this model at 1 ms, use integrator="discrete"')
-        # One copy of the readout (true q, dq, tau, command, reported q, dq, tau_J) per tick, then
-        # views into it.
+        # One copy of the readout per tick, then views into it.
         raw = self._readout.out.copy()
-        state = SimState(self.data.time, raw[28:35], raw[35:42], raw[14:21], raw[21:28], raw[42:],
-                         raw[:7], raw[7:14], self.error)
+        state = SimState(self.data.time, raw[Q], raw[DQ], raw[TAU], raw[TAU_CMD], raw[TAU_J],
+                         raw[Q_TRUE], raw[DQ_TRUE], self.error)
         self._dq_meas = state.dq
         violation = self._limit_violation() if scan == BEYOND else None
         if violation is not None:

@@ -176,9 +176,9 @@ def test_training_runs_blas_on_one_thread(monkeypatch):
     seen = []
     real = training.synthesize_ifir
 
-    def spy(gram, options):
+    def spy(gram, options, margin=None):
         seen.append([p['num_threads'] for p in threadpool_info() if p['user_api'] == 'blas'])
-        return real(gram, options)
+        return real(gram, options, margin=margin)
 
     monkeypatch.setattr(training, 'synthesize_ifir', spy)
     train(plant_data(seconds=20.0), config(baselines=[]))

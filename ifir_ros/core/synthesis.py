@@ -17,12 +17,17 @@ constraints where F dips (:mod:`.spectral`) until the certificate passes:
   cones, the dips lifted by Fejer bumps or repaired by further LMIs;
 * ``auto`` (the default): ``dual``, with a MIMO problem handed to ``ipm`` once many directions
   bind (the exchange method's rounds grow with its working set, the interior point's do not).
+
+A matrix margin F >= E (:mod:`.margin`) is the same problem solved in congruent coordinates, where
+it reads F~ >= I; the result is mapped back and certified again as it is.
 """
+from dataclasses import replace
 import time
 
 import numpy as np
 import scipy.linalg as sla
 
+from . import margin as margins
 from .errors import InputError
 from .exchange import solve_exchange
 from .ipm_rounds import solve_interior_point
@@ -33,28 +38,54 @@ from .synthesis_types import SynthesisOptions, SynthesisResult, pack_theta, unpa
 __all__ = ['SynthesisOptions', 'SynthesisResult', 'synthesize_ifir', 'unpack_theta', 'pack_theta']
 
 
-def synthesize_ifir(gram, options=None):
+def synthesize_ifir(gram, options=None, margin=None):
     """Fit an iFIR controller to the VRFT statistics, passive by Theorem 1 when asked.
 
     Parameters
     ----------
     gram : gram.Gram. Normal equations (R, b, uu, n, nc, m, ts).
     options : SynthesisOptions, optional.
+    margin : (nc, nc) symmetric positive definite array, optional. Theorem 1's margin as a matrix,
+        F >= margin in place of F >= options.eps I (:mod:`.margin`); ignored without passivity.
 
     Returns
     -------
     SynthesisResult
+        With ``margin``, ``objective`` is the unweighted fit cost of the returned controller and
+        ``lower_bound`` NaN (the congruent problem's bound is on its weighted cost).
     """
     options = SynthesisOptions() if options is None else options
     if not isinstance(options, SynthesisOptions):
         raise InputError('options', 'must be a SynthesisOptions')
     _check_gram(gram)
+    if margin is not None and options.enforce_passivity:
+        return _with_margin(gram, options, margin)
     R = gram.R + options.ridge * np.trace(gram.R) / gram.n_params * np.eye(gram.n_params)
     if not options.enforce_passivity:
         return _unconstrained(gram, R, options)
     if options.method == 'ipm':
         return solve_interior_point(gram, R, Layout(gram, options), options)
     return solve_exchange(gram, R, options)
+
+
+def _with_margin(gram, options, margin):
+    congruent, L = margins.congruent_gram(gram, margin)
+    rho0 = margins.congruent_rho0(options.rho0, margin)
+    if rho0 < 1.0:
+        raise InputError('passivity.rho0', f'{options.rho0:g} is below the margin\'s largest eigenvalue '
+                                           f'{options.rho0 / rho0:.4g}; Theorem 1\'s box needs rho0 >= it')
+    sol = synthesize_ifir(congruent, replace(options, eps=1.0, rho0=rho0))
+    t0 = time.perf_counter()
+    H, G = margins.from_congruent(sol.H, sol.Gamma, L)
+    G = 0.5 * (G + G.T)
+    cert = certify(H, G, options.certificate_grid)
+    timings = dict(sol.timings)
+    timings['certificate'] = timings.get('certificate', 0.0) + time.perf_counter() - t0
+    status = sol.status
+    if sol.certificate.certified and not cert.certified:
+        status = f'not_certified: certified in the congruent coordinates only (bound {cert.bound:.3g})'
+    return replace(sol, H=H, Gamma=G, certificate=cert, objective=gram.cost(pack_theta(H, G)), status=status,
+                   timings=timings, lower_bound=float('nan'))
 
 
 def _check_gram(gram):

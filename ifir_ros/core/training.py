@@ -10,7 +10,7 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from . import prediction, regularization, vrft
+from . import margin, prediction, regularization, vrft
 from .errors import InputError, SynthesisError
 from .controller_spec import ControllerSpec
 from .gram import ifir_gram
@@ -105,17 +105,18 @@ def _train(data, config, progress=None):
     pid = None
     if 'pid' in config['baselines'] or config['passivity.eps_rule'] in ('pid', 'predicted'):
         pid = _train_pid(data, config, model, say)
-    eps = _epsilon(config, pid, result.report, say)
+    eps, matrix = _epsilon(config, pid, result.report, say)
     variants = [('ifir', config['passivity.enforce'])]
     if 'ifir_unconstrained' in config['baselines']:
         variants.append(('ifir_unconstrained', False))
     for name, passive in variants:
         if passive and config['passivity.eps_rule'] == 'predicted':
             result.specs[name], result.plant = _train_ifir_by_prediction(
-                data, model, pid, eps, gram, fit_gram, config, stage_times, cond, ridge, result.report, say)
+                data, model, pid, (eps, matrix), gram, fit_gram, config, stage_times, cond, ridge, result.report,
+                say)
         else:
             result.specs[name] = _train_ifir(name, gram, fit_gram, config, passive, eps, stage_times, cond,
-                                             ridge, say)
+                                             ridge, say, matrix=matrix if passive else None)
         result.report['controllers'][name] = result.specs[name].training
     if 'pid' in config['baselines']:
         result.specs['pid'] = pid
@@ -124,22 +125,36 @@ def _train(data, config, progress=None):
 
 
 def _epsilon(config, pid, report, say):
-    """Theorem 1's eps: as configured, or the PID rule (module parameters ``passivity.eps_rule``).
+    """Theorem 1's margin: as configured, or the PID rule (module parameters ``passivity.eps_rule``).
 
     The rule ties the margin to the damping the VRFT PID fitted on the same data: its certified
     min eig F is 2 kp (SISO) or min eig (Kp + Kp'), in the plant's units, so one fraction serves
-    joint [Nm s/rad] and Cartesian [N s/m] data alike. The configured eps stays as the floor. The
-    ``predicted`` rule picks its fraction later (``_train_ifir_by_prediction``); this returns the
-    value of ``eps_fraction`` for the variants it does not apply to.
+    joint [Nm s/rad] and Cartesian [N s/m] data alike. The configured eps stays as the floor. With
+    ``passivity.eps_shape: pid`` a MIMO margin is the matrix fraction (Kp + Kp') (``core/margin.py``),
+    whose smallest eigenvalue is that eps. The ``predicted`` rule picks its fraction later
+    (``_train_ifir_by_prediction``); this returns the margin of ``eps_fraction`` for the variants it
+    does not apply to.
+
+    Returns
+    -------
+    (eps, margin matrix or None)
     """
-    eps = config['passivity.eps']
+    eps, matrix = config['passivity.eps'], None
     if config['passivity.eps_rule'] in ('pid', 'predicted'):
-        eps = _pid_scaled_eps(config, pid, config['passivity.eps_fraction'])
+        eps, matrix = _pid_scaled_margin(config, pid, config['passivity.eps_fraction'])
     if config['passivity.eps_rule'] == 'pid':
         say(f'eps: {eps:.4g} = max(passivity.eps, {config["passivity.eps_fraction"]:g} x the PID margin '
-            f'{max(float(pid.passivity["bound"]), 0.0):.4g})')
+            f'{max(float(pid.passivity["bound"]), 0.0):.4g})' + _matrix_note(matrix))
     report['eps'] = {'rule': config['passivity.eps_rule'], 'value': float(eps)}
-    return eps
+    if matrix is not None:
+        report['eps']['margin_eigenvalues'] = np.linalg.eigvalsh(matrix).tolist()
+    return eps, matrix
+
+
+def _matrix_note(matrix):
+    if matrix is None:
+        return ''
+    return f'; margin fraction x (Kp + Kp\'), eigenvalues {np.round(np.linalg.eigvalsh(matrix), 4).tolist()}'
 
 
 def _lines_below_the_loop_band(data, model):
@@ -162,11 +177,15 @@ def _lines_below_the_loop_band(data, model):
             f'({fastest:.3g} rad/s)')
 
 
-def _pid_scaled_eps(config, pid, fraction):
-    return max(config['passivity.eps'], fraction * max(float(pid.passivity['bound']), 0.0))
+def _pid_scaled_margin(config, pid, fraction):
+    """(eps, margin matrix or None) for one fraction of the PID's margin (``_epsilon``)."""
+    eps = max(config['passivity.eps'], fraction * max(float(pid.passivity['bound']), 0.0))
+    if config['passivity.eps_shape'] != 'pid':
+        return eps, None
+    return eps, margin.pid_margin(pid.kp, fraction, config['passivity.eps'])
 
 
-def _train_ifir_by_prediction(data, model, pid, pid_rule_eps, gram, fit_gram, config, stage_times, cond, ridge,
+def _train_ifir_by_prediction(data, model, pid, pid_rule, gram, fit_gram, config, stage_times, cond, ridge,
                               report, say):
     """The passive iFIR whose eps, among ``passivity.eps_fractions`` of the PID margin, the probe data
     predict to track a step best (``prediction``: the plant model from this record, a step of the
@@ -174,7 +193,7 @@ def _train_ifir_by_prediction(data, model, pid, pid_rule_eps, gram, fit_gram, co
 
     A larger eps holds Re C up over all of [0, pi]: damping where the data say little, at the price
     of fit where they say much; which side wins depends on the plant, so the data decide. Where the
-    probe cannot judge it, ``pid_rule_eps`` (``_epsilon``'s, from ``eps_fraction``) is used.
+    probe cannot judge it, ``pid_rule`` (``_epsilon``'s (eps, matrix), from ``eps_fraction``) is used.
 
     Returns (spec, the plant model the choice was predicted on, or None after the fallback).
     """
@@ -184,33 +203,46 @@ def _train_ifir_by_prediction(data, model, pid, pid_rule_eps, gram, fit_gram, co
                                                     f'{len(fractions)}')
     short = _lines_below_the_loop_band(data, model)
     if short:
-        report['eps'] = {'rule': 'predicted', 'value': float(pid_rule_eps), 'fallback': f'pid ({short})'}
-        say(f'eps: {pid_rule_eps:.4g} by the pid rule: {short}')
-        return _train_ifir('ifir', gram, fit_gram, config, True, pid_rule_eps, stage_times, cond, ridge,
-                           say), None
+        eps, matrix = pid_rule
+        report['eps'].update({'rule': 'predicted', 'value': float(eps), 'fallback': f'pid ({short})'})
+        say(f'eps: {eps:.4g} by the pid rule: {short}' + _matrix_note(matrix))
+        return _train_ifir('ifir', gram, fit_gram, config, True, eps, stage_times, cond, ridge, say,
+                           matrix=matrix), None
     t0 = time.perf_counter()
     plant = prediction.line_corrected_plant(data)
     amplitude = np.sqrt(np.mean(np.asarray(data.y, float) ** 2, axis=0))
     tried, best = [], None
-    for eps in sorted({_pid_scaled_eps(config, pid, f) for f in fractions}):
+    candidates = {}
+    for fraction in fractions:
+        eps, matrix = _pid_scaled_margin(config, pid, fraction)
+        candidates.setdefault(eps, matrix)
+    for eps in sorted(candidates):
+        matrix = candidates[eps]
+        entry = {'eps': float(eps)}
+        if matrix is not None:
+            entry['margin_eigenvalues'] = np.linalg.eigvalsh(matrix).tolist()
+        tried.append(entry)
         try:
-            spec = _train_ifir('ifir', gram, fit_gram, config, True, eps, stage_times, cond, ridge, say)
+            spec = _train_ifir('ifir', gram, fit_gram, config, True, eps, stage_times, cond, ridge, say,
+                               matrix=matrix)
         except SynthesisError as exc:
             say(f'eps {eps:.4g}: {exc}')
-            tried.append({'eps': float(eps), 'predicted_step_nrmse': None})
+            entry['predicted_step_nrmse'] = None
             continue
         score = prediction.predicted_step_nrmse(plant, spec, model, amplitude)
-        tried.append({'eps': float(eps), 'predicted_step_nrmse': score if np.isfinite(score) else None})
+        entry['predicted_step_nrmse'] = score if np.isfinite(score) else None
         say(f'eps {eps:.4g}: predicted step NRMSE {score:.4g}')
         if best is None or score < best[0]:
-            best = (score, eps, spec)
+            best = (score, eps, matrix, spec)
     if best is None:
         raise SynthesisError('ifir: no eps candidate gave a certified passive controller '
                              f'(passivity.eps_fractions {fractions})')
-    score, eps, spec = best
+    score, eps, matrix, spec = best
     seconds = time.perf_counter() - t0
     report['eps'] = {'rule': 'predicted', 'value': float(eps), 'candidates': tried,
                      'seconds': round(seconds, 4)}
+    if matrix is not None:
+        report['eps']['margin_eigenvalues'] = np.linalg.eigvalsh(matrix).tolist()
     spec.training['eps_selection_seconds'] = round(seconds, 4)
     say(f'eps: {eps:.4g} (the lowest predicted step NRMSE, {score:.4g}, of {len(tried)} candidates; '
         f'{seconds:.2f} s)')
@@ -304,14 +336,15 @@ def _apply_prior(ls_gram, gram, config, stage_times, report, say):
     return fit_gram
 
 
-def _train_ifir(name, gram, fit_gram, config, passive, eps, stage_times, cond, ridge, say):
+def _train_ifir(name, gram, fit_gram, config, passive, eps, stage_times, cond, ridge, say, matrix=None):
+    """One synthesis at margin eps I, or at the matrix margin ``matrix`` (F >= matrix) when given."""
     options = SynthesisOptions(
         enforce_passivity=passive, eps=eps, grid_M=config['passivity.grid_M'],
         rho0=config['passivity.rho0'], rho=config['passivity.rho'], ridge=ridge,
         solver=config['solver'], method=config['passivity.method'], max_rounds=config['passivity.max_rounds'],
         certificate_grid=config['passivity.certificate_grid'], lift_gap=config['passivity.lift_gap'])
     say(f'{name}: solving ({"passive" if passive else "unconstrained"}, solver {options.solver})')
-    sol = synthesize_ifir(fit_gram, options)
+    sol = synthesize_ifir(fit_gram, options, margin=matrix)
     fit_cost = gram.cost(regularization.pack_taps(sol.H, sol.Gamma))   # the data fit, without the prior
     if passive and not sol.certificate.certified:
         raise SynthesisError(f'{name}: no certified passive controller after {sol.rounds} rounds '

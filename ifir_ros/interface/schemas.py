@@ -337,6 +337,9 @@ TRAINER_SCHEMA = Schema('trainer', (
           "eps_fractions of that margin, the one whose passive iFIR the probe data predict to track a "
           "step best", choices=('fixed', 'pid', 'predicted')),
     Param('passivity.eps_fraction', 'double', 0.5, 'eps_rule pid: fraction of the PID margin', min=0.0),
+    Param('passivity.eps_shape', 'string', 'pid', "eps_rule pid and predicted, MIMO: isotropic: F >= eps I (the "
+          "paper's); pid: F >= fraction (Kp + Kp') of the VRFT PID, the same fraction of its damping in every "
+          "direction (eps I where that is below passivity.eps)", choices=('isotropic', 'pid')),
     Param('passivity.eps_fractions', 'double[]', [0.5, 1.0, 2.0, 4.0],
           'eps_rule predicted: the candidate fractions of the PID margin (1 to 16; each costs a synthesis)',
           min=0.0),

@@ -27,11 +27,13 @@ test: $(STAMP)
 bench: $(STAMP)
 	for b in bench/*.py; do case $$b in *soak*|*sensitivity*) continue;; esac; echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
-# The defaults, then the same experiments on the ideal plant and with the paper's probe design
-# (results/variants/), which results/README.md shows beside the defaults' table.
+# The defaults, then the same experiments on the ideal plant, with the paper's probe design and with
+# the paper's scalar margin eps I (results/variants/), which results/README.md shows beside the
+# defaults' table.
 reproduce: $(STAMP)
 	$(BIN)/ifir_experiment all --out results/variants/ideal_plant --set bridge.plant=ideal
 	$(BIN)/ifir_experiment all --out results/variants/paper_probe --set probe.design=paper
+	$(BIN)/ifir_experiment all --out results/variants/isotropic_margin --set trainer.passivity.eps_shape=isotropic
 	$(BIN)/ifir_experiment all --out results
 
 clean:

@@ -10,6 +10,7 @@ from ifir_ros.core.synthesis import SynthesisOptions, synthesize_ifir
 from ifir_ros.core.synthesis_types import pack_theta
 from ifir_ros.core.training import train
 from ifir_ros.core.verify import verify_controller
+from ifir_ros.experiment.report import margin_line
 
 from test_synthesis import mimo_gram
 from test_training import config
@@ -145,10 +146,13 @@ def test_the_pid_rule_asks_a_mimo_ifir_for_the_same_fraction_of_the_pids_damping
     F = F_on(np.asarray(ifir.H), np.linspace(0, np.pi, 257))
     L_inv = inverse_sqrt(2.0 * (kp + kp.T))
     relative = np.linalg.eigvalsh(np.einsum('ij,rjk,kl->ril', L_inv, F, L_inv))[:, 0]
+    line = margin_line(res.report)                  # the report's sentence on it
+    assert f'ε = {eps["value"]:.4g}' in line
     if shape == 'pid':
         assert eps['margin_eigenvalues'] == pytest.approx(list(2.0 * w))
         assert relative.min() >= 1.0 - 1e-2         # F >= E to the exchange method's tolerance
+        assert f'eigenvalues {2.0 * w[0]:.4g} / {2.0 * w[1]:.4g}' in line
     else:
-        assert 'margin_eigenvalues' not in eps
+        assert 'margin_eigenvalues' not in eps and 'eigenvalues' not in line
         assert np.linalg.eigvalsh(F)[:, 0].min() >= eps['value'] * (1 - 1e-2)
         assert relative.min() < 0.9                 # eps I alone leaves F below E on the heavy axis

@@ -108,6 +108,7 @@ def write_report(outcome, out_dir):
         lines.append(f'| {name} | {_fmt(spec.training.get("seconds"), 2)} | {spec.training.get("solver")} | '
                      f'{"yes" if p.get("certified") else "NO"} | {_fmt(p.get("min_eig_F"), 6)} | '
                      f'{_fmt(p.get("bound"), 6)} |')
+    lines += ['', margin_line(outcome.training)]
     data = outcome.data
     lines += ['', '## Probing data', '',
               f'{data.u.shape[0]} samples at {1 / data.ts:g} Hz ({data.u.shape[0] * data.ts:.0f} s), '
@@ -122,6 +123,30 @@ def write_report(outcome, out_dir):
     with open(os.path.join(out_dir, 'report.md'), 'w') as f:
         f.write('\n'.join(lines))
     return res
+
+
+def margin_line(training):
+    """Theorem 1's margin the passive iFIR was held to, from the training report (per axis for
+    per-axis SISO designs)."""
+    if 'per_axis' in training:
+        return "Theorem 1's margin, per axis: " + '; '.join(
+            f'{"xyz"[i]}: {_margin_text(r.get("eps") or {})}' for i, r in enumerate(training['per_axis'])) + '.'
+    return f"Theorem 1's margin: {_margin_text(training.get('eps') or {})}."
+
+
+def _margin_text(eps):
+    if not eps:
+        return 'not recorded'
+    text = f'ε = {eps["value"]:.4g} (`passivity.eps_rule: {eps["rule"]}`'
+    if 'candidates' in eps:
+        text += f', the lowest predicted step NRMSE of {len(eps["candidates"])} candidates'
+    if 'fallback' in eps:
+        text += f', fallback: {eps["fallback"]}'
+    text += ')'
+    if 'margin_eigenvalues' in eps:
+        text += (", held as F(θ) ⪰ f (Kp + Kp′) of the VRFT PID, eigenvalues "
+                 + ' / '.join(f'{v:.4g}' for v in eps['margin_eigenvalues']))
+    return text
 
 
 def plant_line(setup):

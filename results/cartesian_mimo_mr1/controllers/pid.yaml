@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0208
+  seconds: 0.0085
   solver: pid_vrft
   objective: 13.220581515819688
   fit_ts: 0.005
   timings:
-    resample: 0.00323
-    virtual_error: 0.00477
-    solve: 0.01284
+    resample: 0.00221
+    virtual_error: 0.00221
+    solve: 0.00406

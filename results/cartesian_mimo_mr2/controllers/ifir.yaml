@@ -376,18 +376,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.7486
+  seconds: 1.1341
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 12.614412804736515
   rounds: 2
   gram_condition: 4014867.166537674
   timings:
-    resample: 0.00271
-    virtual_error: 0.00356
-    gram: 0.05342
-    solve: 1.24061
-    cuts: 0.109
-    certificate: 0.33925
+    resample: 0.00214
+    virtual_error: 0.00224
+    gram: 0.0391
+    solve: 0.78629
+    cuts: 0.06136
+    certificate: 0.24299
   objective_lower_bound: 12.613659596213129
-  eps_selection_seconds: 1.7802
+  eps_selection_seconds: 1.1491

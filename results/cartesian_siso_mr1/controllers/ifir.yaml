@@ -512,52 +512,52 @@ passivity:
   bound: 161.9643511470359
   grid: 65536
 training:
-  seconds: 0.5219
+  seconds: 0.2597
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.2471
+    seconds: 0.123
     solver: daqp/dual
     status: certified
     objective: 45.44948550877024
     rounds: 8
     gram_condition: 89839.02048672286
     timings:
-      resample: 0.00088
-      virtual_error: 0.00581
-      gram: 0.02848
-      solve: 0.15574
-      cuts: 0.05204
-      certificate: 0.00411
-    eps_selection_seconds: 0.7926
+      resample: 0.00045
+      virtual_error: 0.00187
+      gram: 0.0158
+      solve: 0.07361
+      cuts: 0.02925
+      certificate: 0.00202
+    eps_selection_seconds: 0.3627
   - samples: 9000
-    seconds: 0.1609
+    seconds: 0.0779
     solver: daqp/dual
     status: certified
     objective: 0.8652344513487915
     rounds: 6
     gram_condition: 214372.4829433484
     timings:
-      resample: 0.00095
-      virtual_error: 0.004
-      gram: 0.02795
-      solve: 0.08718
-      cuts: 0.03662
-      certificate: 0.00417
-    eps_selection_seconds: 1.8588
+      resample: 0.00044
+      virtual_error: 0.00163
+      gram: 0.01611
+      solve: 0.03719
+      cuts: 0.02061
+      certificate: 0.00194
+    eps_selection_seconds: 0.8993
   - samples: 9000
-    seconds: 0.1139
+    seconds: 0.0588
     solver: daqp/dual
     status: certified
     objective: 3.273975388410516
     rounds: 6
     gram_condition: 190206.42399628856
     timings:
-      resample: 0.00081
-      virtual_error: 0.0036
-      gram: 0.0277
-      solve: 0.04713
-      cuts: 0.03072
-      certificate: 0.00393
-    eps_selection_seconds: 1.6789
+      resample: 0.00045
+      virtual_error: 0.00167
+      gram: 0.01645
+      solve: 0.02136
+      cuts: 0.01702
+      certificate: 0.0019
+    eps_selection_seconds: 0.8282

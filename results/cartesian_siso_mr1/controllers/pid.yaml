@@ -14,34 +14,34 @@ passivity:
   bound: 167.05488688574115
   grid: 0
 training:
-  seconds: 0.0196
+  seconds: 0.0094
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0067
+    seconds: 0.0032
     solver: pid_vrft
     objective: 11.575906571825387
     fit_ts: 0.005
     timings:
-      resample: 0.00102
-      virtual_error: 0.00418
-      solve: 0.00152
+      resample: 0.00053
+      virtual_error: 0.00176
+      solve: 0.00087
   - samples: 11994
-    seconds: 0.0067
+    seconds: 0.0031
     solver: pid_vrft
     objective: 1.212368105874596
     fit_ts: 0.005
     timings:
-      resample: 0.00109
-      virtual_error: 0.00412
-      solve: 0.00147
+      resample: 0.00054
+      virtual_error: 0.00184
+      solve: 0.00073
   - samples: 11994
-    seconds: 0.0062
+    seconds: 0.0031
     solver: pid_vrft
     objective: 3.784511659462118
     fit_ts: 0.005
     timings:
-      resample: 0.00101
-      virtual_error: 0.00377
-      solve: 0.00141
+      resample: 0.00059
+      virtual_error: 0.00177
+      solve: 0.00074

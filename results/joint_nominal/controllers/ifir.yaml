@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.1151
+  seconds: 0.0584
   solver: daqp/dual
   status: certified
   objective: 0.7598604761218024
   rounds: 6
   gram_condition: 4595929.547308772
   timings:
-    resample: 0.00166
-    virtual_error: 0.00139
-    gram: 0.02068
-    solve: 0.05231
-    cuts: 0.03477
-    certificate: 0.00426
-  eps_selection_seconds: 2.4939
+    resample: 0.00108
+    virtual_error: 0.00092
+    gram: 0.01163
+    solve: 0.02289
+    cuts: 0.01985
+    certificate: 0.00204
+  eps_selection_seconds: 1.3506

@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.1265
+  seconds: 0.0571
   solver: daqp/dual
   status: certified
   objective: 0.07990519649300291
   rounds: 6
   gram_condition: 4584573.282244771
   timings:
-    resample: 0.00164
-    virtual_error: 0.00134
-    gram: 0.01886
-    solve: 0.06481
-    cuts: 0.03526
-    certificate: 0.00456
-  eps_selection_seconds: 3.3912
+    resample: 0.00102
+    virtual_error: 0.0007
+    gram: 0.01089
+    solve: 0.02515
+    cuts: 0.0173
+    certificate: 0.00204
+  eps_selection_seconds: 1.612

@@ -16,11 +16,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0067
+  seconds: 0.0036
   solver: pid_vrft
   objective: 1.8234823095087815
   fit_ts: 0.005
   timings:
-    resample: 0.00204
-    virtual_error: 0.00187
-    solve: 0.00281
+    resample: 0.00121
+    virtual_error: 0.00096
+    solve: 0.00148

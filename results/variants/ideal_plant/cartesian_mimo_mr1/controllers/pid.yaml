@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0156
+  seconds: 0.0079
   solver: pid_vrft
   objective: 13.006441886922499
   fit_ts: 0.005
   timings:
-    resample: 0.00361
-    virtual_error: 0.00433
-    solve: 0.00764
+    resample: 0.00213
+    virtual_error: 0.00209
+    solve: 0.00365

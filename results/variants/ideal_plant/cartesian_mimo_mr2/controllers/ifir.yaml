@@ -375,18 +375,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.8928
+  seconds: 0.7735
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 12.865181233598172
   rounds: 2
   gram_condition: 8341158.88443542
   timings:
-    resample: 0.00342
-    virtual_error: 0.01027
-    gram: 0.10076
-    solve: 1.41028
-    cuts: 0.11446
-    certificate: 0.25363
+    resample: 0.00189
+    virtual_error: 0.00205
+    gram: 0.03294
+    solve: 0.53065
+    cuts: 0.03735
+    certificate: 0.16859
   objective_lower_bound: 12.863752806429659
-  eps_selection_seconds: 1.8753
+  eps_selection_seconds: 0.7904

@@ -512,52 +512,52 @@ passivity:
   bound: 168.65355356181567
   grid: 65536
 training:
-  seconds: 1.4586
+  seconds: 0.651
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.4059
+    seconds: 0.1793
     solver: daqp/dual
     status: certified
     objective: 45.07732323462326
     rounds: 8
     gram_condition: 80600.2139660143
     timings:
-      resample: 0.00069
-      virtual_error: 0.00501
-      gram: 0.02832
-      solve: 0.30305
-      cuts: 0.06437
-      certificate: 0.00448
-    eps_selection_seconds: 0.9067
+      resample: 0.00043
+      virtual_error: 0.00161
+      gram: 0.01531
+      solve: 0.12952
+      cuts: 0.03072
+      certificate: 0.00175
+    eps_selection_seconds: 0.4247
   - samples: 9000
-    seconds: 0.7936
+    seconds: 0.3562
     solver: daqp/dual
     status: certified
     objective: 6.149672650581449
     rounds: 13
     gram_condition: 205002.39714433107
     timings:
-      resample: 0.00073
-      virtual_error: 0.00326
-      gram: 0.0291
-      solve: 0.65492
-      cuts: 0.10117
-      certificate: 0.0044
-    eps_selection_seconds: 2.3521
+      resample: 0.00046
+      virtual_error: 0.00148
+      gram: 0.01501
+      solve: 0.28291
+      cuts: 0.05446
+      certificate: 0.00186
+    eps_selection_seconds: 0.9789
   - samples: 9000
-    seconds: 0.2591
+    seconds: 0.1155
     solver: daqp/dual
     status: certified
     objective: 3.1849239419792865
     rounds: 6
     gram_condition: 180868.30996872825
     timings:
-      resample: 0.00076
-      virtual_error: 0.00364
-      gram: 0.03418
-      solve: 0.17746
-      cuts: 0.03861
-      certificate: 0.00447
-    eps_selection_seconds: 2.3663
+      resample: 0.00043
+      virtual_error: 0.00158
+      gram: 0.01556
+      solve: 0.07531
+      cuts: 0.0208
+      certificate: 0.00184
+    eps_selection_seconds: 0.9717

@@ -14,34 +14,34 @@ passivity:
   bound: 167.39612642007117
   grid: 0
 training:
-  seconds: 0.0171
+  seconds: 0.0081
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0056
+    seconds: 0.0029
     solver: pid_vrft
     objective: 11.295383805305727
     fit_ts: 0.005
     timings:
-      resample: 0.00092
-      virtual_error: 0.00339
-      solve: 0.00134
+      resample: 0.0005
+      virtual_error: 0.00167
+      solve: 0.0007
   - samples: 11994
-    seconds: 0.0055
+    seconds: 0.0026
     solver: pid_vrft
     objective: 1.1903921924322352
     fit_ts: 0.005
     timings:
-      resample: 0.00096
-      virtual_error: 0.00328
-      solve: 0.0013
+      resample: 0.00045
+      virtual_error: 0.00144
+      solve: 0.00071
   - samples: 11994
-    seconds: 0.006
+    seconds: 0.0026
     solver: pid_vrft
     objective: 3.6140796627734653
     fit_ts: 0.005
     timings:
-      resample: 0.00111
-      virtual_error: 0.00358
-      solve: 0.00127
+      resample: 0.00049
+      virtual_error: 0.00148
+      solve: 0.00068

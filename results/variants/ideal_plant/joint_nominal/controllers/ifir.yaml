@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.173
+  seconds: 0.0621
   solver: daqp/dual
   status: certified
   objective: 0.09007579282288272
   rounds: 5
   gram_condition: 1102010.0110866972
   timings:
-    resample: 0.00479
-    virtual_error: 0.00326
-    gram: 0.04162
-    solve: 0.0805
-    cuts: 0.03867
-    certificate: 0.0042
-  eps_selection_seconds: 3.301
+    resample: 0.00099
+    virtual_error: 0.00063
+    gram: 0.01093
+    solve: 0.03085
+    cuts: 0.01699
+    certificate: 0.00175
+  eps_selection_seconds: 1.4121

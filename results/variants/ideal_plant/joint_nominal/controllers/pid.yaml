@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0093
+  seconds: 0.0029
   solver: pid_vrft
   objective: 0.16737839644446256
   fit_ts: 0.005
   timings:
-    resample: 0.00196
-    virtual_error: 0.00148
-    solve: 0.0059
+    resample: 0.00103
+    virtual_error: 0.00061
+    solve: 0.00124

@@ -16,11 +16,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0057
+  seconds: 0.0033
   solver: pid_vrft
   objective: 0.23768643512565565
   fit_ts: 0.005
   timings:
-    resample: 0.00173
-    virtual_error: 0.00163
-    solve: 0.00233
+    resample: 0.0011
+    virtual_error: 0.00083
+    solve: 0.00132

@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0191
+  seconds: 0.0085
   solver: pid_vrft
   objective: 11.477272127117866
   fit_ts: 0.005
   timings:
-    resample: 0.00332
-    virtual_error: 0.00445
-    solve: 0.01129
+    resample: 0.00217
+    virtual_error: 0.00219
+    solve: 0.00411

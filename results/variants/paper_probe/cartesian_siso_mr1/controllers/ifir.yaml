@@ -512,49 +512,49 @@ passivity:
   bound: 84.98788578481589
   grid: 65536
 training:
-  seconds: 0.5772
+  seconds: 0.2869
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.0582
+    seconds: 0.0247
     solver: daqp/dual
     status: certified
     objective: 8.461137695701936
     rounds: 4
     gram_condition: 2473954.422004051
     timings:
-      resample: 0.00132
-      virtual_error: 0.00652
-      gram: 0.02981
-      solve: 0.00679
-      cuts: 0.00829
-      certificate: 0.00546
+      resample: 0.00041
+      virtual_error: 0.00152
+      gram: 0.01474
+      solve: 0.00254
+      cuts: 0.00353
+      certificate: 0.00195
   - samples: 9000
-    seconds: 0.3247
+    seconds: 0.1643
     solver: daqp/dual
     status: certified
     objective: 0.9484038425996388
     rounds: 8
     gram_condition: 3534890.461095592
     timings:
-      resample: 0.00085
-      virtual_error: 0.00541
-      gram: 0.03183
-      solve: 0.22319
-      cuts: 0.05972
-      certificate: 0.0037
+      resample: 0.0004
+      virtual_error: 0.00149
+      gram: 0.0154
+      solve: 0.11257
+      cuts: 0.0326
+      certificate: 0.00181
   - samples: 9000
-    seconds: 0.1943
+    seconds: 0.0979
     solver: daqp/dual
     status: certified
     objective: 2.6769857555798047
     rounds: 6
     gram_condition: 3591719.389769152
     timings:
-      resample: 0.00074
-      virtual_error: 0.00364
-      gram: 0.0271
-      solve: 0.11892
-      cuts: 0.04036
-      certificate: 0.00355
+      resample: 0.00041
+      virtual_error: 0.00165
+      gram: 0.01518
+      solve: 0.05765
+      cuts: 0.0212
+      certificate: 0.0018

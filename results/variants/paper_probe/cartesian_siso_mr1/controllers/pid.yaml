@@ -14,34 +14,34 @@ passivity:
   bound: 176.36561278485138
   grid: 0
 training:
-  seconds: 0.0181
+  seconds: 0.0089
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0061
+    seconds: 0.0031
     solver: pid_vrft
     objective: 9.062585944061723
     fit_ts: 0.005
     timings:
-      resample: 0.00108
-      virtual_error: 0.00341
-      solve: 0.00158
+      resample: 0.00049
+      virtual_error: 0.00175
+      solve: 0.00083
   - samples: 11994
-    seconds: 0.0063
+    seconds: 0.003
     solver: pid_vrft
     objective: 1.4642765701378018
     fit_ts: 0.005
     timings:
-      resample: 0.0009
-      virtual_error: 0.00391
-      solve: 0.00153
+      resample: 0.00051
+      virtual_error: 0.00169
+      solve: 0.00076
   - samples: 11994
-    seconds: 0.0057
+    seconds: 0.0028
     solver: pid_vrft
     objective: 2.891920646352724
     fit_ts: 0.005
     timings:
-      resample: 0.00087
-      virtual_error: 0.00345
-      solve: 0.00142
+      resample: 0.00047
+      virtual_error: 0.00156
+      solve: 0.00077

@@ -138,16 +138,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0588
+  seconds: 0.0298
   solver: daqp/dual
   status: certified
   objective: 0.011667674798135458
   rounds: 5
   gram_condition: 4044766.4234847813
   timings:
-    resample: 0.00147
-    virtual_error: 0.00123
-    gram: 0.02384
-    solve: 0.01249
-    cuts: 0.01608
-    certificate: 0.00375
+    resample: 0.00114
+    virtual_error: 0.00082
+    gram: 0.01197
+    solve: 0.00522
+    cuts: 0.00843
+    certificate: 0.00225

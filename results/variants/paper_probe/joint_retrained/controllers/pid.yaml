@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0092
+  seconds: 0.0036
   solver: pid_vrft
   objective: 0.01826840930507974
   fit_ts: 0.005
   timings:
-    resample: 0.00329
-    virtual_error: 0.00195
-    solve: 0.00393
+    resample: 0.00119
+    virtual_error: 0.00081
+    solve: 0.00156

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from ifir_ros.core import margin
-from ifir_ros.core.errors import InputError
+from ifir_ros.core.errors import InputError, SynthesisError
 from ifir_ros.core.passivity import certify
 from ifir_ros.core.probe_data import ProbeData
 from ifir_ros.core.synthesis import SynthesisOptions, synthesize_ifir
@@ -84,7 +84,7 @@ def test_synthesis_with_a_matrix_margin_holds_f_above_it_at_every_sample(anisotr
 
 def test_a_margin_above_rho0_is_refused_naming_rho0(anisotropic):
     g, E, opts = anisotropic
-    with pytest.raises(InputError, match='passivity.rho0'):
+    with pytest.raises(SynthesisError, match='passivity.rho0'):
         synthesize_ifir(g, SynthesisOptions(eps=1e-3, **opts), margin=10.0 * E)
 
 
@@ -99,19 +99,20 @@ def inverse_sqrt(E):
     return (V / np.sqrt(w)) @ V.T
 
 
-def two_axis_probe(seconds=20.0, seed=0, inertias=(0.1, 0.4), b=0.2):
+def two_axis_probe(seconds=20.0, seed=0, inertias=(0.1, 0.4), b=0.2, harmonics=tuple(range(1, 11))):
     """Two decoupled rigid axes of different inertia, each P-probed at 1 kHz as ``plant_data``
     (u = kp (q_ref - q) - kd dq, gains scaled with the inertia) on its own multisine (independent
     phases), so both channels and their cross terms are excited."""
     ts, n = 0.001, int(seconds / 0.001)
     t = np.arange(n) * ts
     period = 2 * np.pi
-    harm = np.arange(1, 11)
+    harm = np.asarray(harmonics, float)
     w = harm * 2 * np.pi / period
+    amp = 0.05 * np.minimum(1.0, 10.0 / harm)
     rng = np.random.default_rng(seed)
     u, y = np.zeros((n, 2)), np.zeros((n, 2))
     for axis, J in enumerate(inertias):
-        q_ref = (0.05 * np.sin(np.outer(t, w) + rng.uniform(0, 2 * np.pi, w.size))).sum(axis=1)
+        q_ref = (amp * np.sin(np.outer(t, w) + rng.uniform(0, 2 * np.pi, w.size))).sum(axis=1)
         kp, kd = 200.0 * J, 20.0 * J
         q = dq = 0.0
         for k in range(n):
@@ -119,8 +120,8 @@ def two_axis_probe(seconds=20.0, seed=0, inertias=(0.1, 0.4), b=0.2):
             u[k, axis] = kp * (q_ref[k] - q) - kd * y[k, axis]
             dq += ts * (u[k, axis] - b * dq) / J
             q += ts * dq
-    meta = {'excitation': {'period_s': period, 'frequencies_rad_s': w.tolist(), 'w_min': 1.0, 'w_max': 10.0,
-                           'n_sines': 10}}
+    meta = {'excitation': {'period_s': period, 'frequencies_rad_s': w.tolist(), 'w_min': float(w.min()),
+                           'w_max': float(w.max()), 'n_sines': int(w.size)}}
     return ProbeData(u=u, y=y, ts=ts, meta=meta)
 
 
@@ -156,3 +157,21 @@ def test_the_pid_rule_asks_a_mimo_ifir_for_the_same_fraction_of_the_pids_damping
         assert 'margin_eigenvalues' not in eps and 'eigenvalues' not in line
         assert np.linalg.eigvalsh(F)[:, 0].min() >= eps['value'] * (1 - 1e-2)
         assert relative.min() < 0.9                 # eps I alone leaves F below E on the heavy axis
+
+
+def test_the_predicted_rule_passes_over_a_margin_the_box_cannot_hold():
+    """Lines up to 60 rad/s (past twice M_r's pole), so the prediction chooses; a fraction whose
+    margin exceeds rho0 is recorded as failed and the other candidate kept."""
+    data = two_axis_probe(harmonics=(1, 2, 3, 5, 8, 13, 21, 34, 60))
+    res = train(data, config(passivity={'eps': 1e-4, 'eps_rule': 'predicted', 'eps_fractions': [0.5, 1e4],
+                                        'rho0': 1e3}))
+    kp = np.asarray(res.specs['pid'].kp)
+    w = np.linalg.eigvalsh(kp + kp.T)
+    eps = res.report['eps']
+    assert 'fallback' not in eps and len(eps['candidates']) == 2
+    small, large = eps['candidates']
+    assert large['predicted_step_nrmse'] is None and 1e4 * w[-1] > 1e3      # beyond the box: skipped
+    assert small['predicted_step_nrmse'] is not None
+    assert eps['value'] == pytest.approx(0.5 * w[0])
+    assert eps['margin_eigenvalues'] == pytest.approx(list(0.5 * w))
+    assert verify_controller(res.specs['ifir']).certified

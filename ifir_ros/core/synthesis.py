@@ -28,7 +28,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from . import margin as margins
-from .errors import InputError
+from .errors import InputError, SynthesisError
 from .exchange import solve_exchange
 from .ipm_rounds import solve_interior_point
 from .passivity import certify
@@ -72,8 +72,10 @@ def _with_margin(gram, options, margin):
     congruent, L = margins.congruent_gram(gram, margin)
     rho0 = margins.congruent_rho0(options.rho0, margin)
     if rho0 < 1.0:
-        raise InputError('passivity.rho0', f'{options.rho0:g} is below the margin\'s largest eigenvalue '
-                                           f'{options.rho0 / rho0:.4g}; Theorem 1\'s box needs rho0 >= it')
+        # Infeasible as asked, like a scalar eps beyond what the box allows: a synthesis failure
+        # (the predicted eps rule goes on with its other candidates), naming the parameter.
+        raise SynthesisError(f'passivity.rho0 {options.rho0:g} is below the margin\'s largest eigenvalue '
+                             f'{options.rho0 / rho0:.4g}; Theorem 1\'s box needs rho0 >= it')
     sol = synthesize_ifir(congruent, replace(options, eps=1.0, rho0=rho0))
     t0 = time.perf_counter()
     H, G = margins.from_congruent(sol.H, sol.Gamma, L)

@@ -349,7 +349,8 @@ def _train_ifir(name, gram, fit_gram, config, passive, eps, stage_times, cond, r
     if passive and not sol.certificate.certified:
         raise SynthesisError(f'{name}: no certified passive controller after {sol.rounds} rounds '
                              f'(status {sol.status}, certificate bound {sol.certificate.bound:.3g}); '
-                             f'try a larger passivity.eps or passivity.grid_M')
+                             f'try a larger passivity.eps or passivity.grid_M'
+                             + (', or passivity.eps_shape: isotropic' if matrix is not None else ''))
     times = dict(stage_times)
     times.update(sol.timings)
     seconds = sum(times.values())

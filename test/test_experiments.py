@@ -99,6 +99,8 @@ def test_joint_nominal_short(tmp_path):
     assert cells[4] == '—'                                  # no unconstrained iFIR in this experiment
     differs = np.sign(row['improvement_pct']) != np.sign(row['paper']['improvement_pct'])
     assert ('**Differs from the paper** (nominal, step)' in report) is bool(differs)
+    smaller = not differs and abs(row['improvement_pct']) < 0.5 * 41.0
+    assert ("**Smaller gain than the paper's** (nominal, step)" in report) is bool(smaller)
 
 
 def test_joint_second_order_short_reports_the_unconstrained_controller(tmp_path):

@@ -222,23 +222,34 @@ def exp_band(data):
     return 'see probe.npz meta'
 
 
+# A gain with the paper's sign but under this fraction of the paper's is called out too.
+SMALL_GAIN_FRACTION = 0.5
+
+
 def comparison_notes(res):
-    """Plain statements where the simulation's sign or ordering differs from the paper's."""
+    """Plain statements where the simulation's sign or ordering differs from the paper's, or its
+    gain is under half the paper's."""
     notes = []
     for row in res['rows']:
         paper, imp = row.get('paper'), row['improvement_pct']
         if paper and paper.get('improvement_pct') is not None and imp is not None:
-            if np.sign(imp) != np.sign(paper['improvement_pct']):
+            theirs = paper['improvement_pct']
+            if np.sign(imp) != np.sign(theirs):
                 notes.append(f'- **Differs from the paper** ({row["case"]}, {row["profile"]}): the simulation '
-                             f'gives {imp:+.1f} % where the paper reports {paper["improvement_pct"]:+.1f} %; '
+                             f'gives {imp:+.1f} % where the paper reports {theirs:+.1f} %; '
                              'see the time responses, F(θ) and the open-loop estimate below.')
+            elif abs(imp) < SMALL_GAIN_FRACTION * abs(theirs):
+                notes.append(f'- **Smaller gain than the paper\'s** ({row["case"]}, {row["profile"]}): the '
+                             f'simulation gives {imp:+.1f} % where the paper reports {theirs:+.1f} %, under half '
+                             "of it; the README's results section gives what was measured about it.")
         if row['stable'].get('ifir_unconstrained') is True and paper and paper.get('ifir_unconstrained'):
             notes.append(f'- **Differs from the paper** ({row["case"]}): the unconstrained iFIR stayed stable '
                          f'here; the paper reports "{paper["ifir_unconstrained"]}".')
         for c in ('pid', 'ifir'):
             if row['stable'].get(c) is False:
                 notes.append(f'- {c} was unstable on {row["profile"]} (velocity-limit abort).')
-    return notes or ['Signs and orderings agree with the paper for every row above.']
+    return notes or ['Signs and orderings agree with the paper for every row above, each gain at least half '
+                     "the paper's."]
 
 
 def write_figures(outcome, out_dir):

@@ -374,17 +374,17 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 0.8855
+  seconds: 1.0006
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 29.60966419502889
   rounds: 2
   gram_condition: 49836.94790735728
   timings:
-    resample: 0.00212
-    virtual_error: 0.00268
-    gram: 0.04303
-    solve: 0.71314
-    cuts: 0.03361
-    certificate: 0.0909
-  eps_selection_seconds: 3.0177
+    resample: 0.00231
+    virtual_error: 0.00244
+    gram: 0.03955
+    solve: 0.82605
+    cuts: 0.03575
+    certificate: 0.09447
+  eps_selection_seconds: 3.3917

@@ -376,18 +376,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.1341
+  seconds: 1.2751
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 12.614412804736515
   rounds: 2
   gram_condition: 4014867.166537674
   timings:
-    resample: 0.00214
-    virtual_error: 0.00224
-    gram: 0.0391
-    solve: 0.78629
-    cuts: 0.06136
-    certificate: 0.24299
+    resample: 0.00207
+    virtual_error: 0.00219
+    gram: 0.03994
+    solve: 0.89238
+    cuts: 0.07428
+    certificate: 0.2642
   objective_lower_bound: 12.613659596213129
-  eps_selection_seconds: 1.1491
+  eps_selection_seconds: 1.2938

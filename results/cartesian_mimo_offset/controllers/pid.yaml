@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0085
+  seconds: 0.009
   solver: pid_vrft
   objective: 13.220581515819688
   fit_ts: 0.005
   timings:
-    resample: 0.00221
-    virtual_error: 0.00221
-    solve: 0.00406
+    resample: 0.0024
+    virtual_error: 0.00224
+    solve: 0.00433

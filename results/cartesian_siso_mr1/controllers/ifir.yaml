@@ -512,52 +512,52 @@ passivity:
   bound: 161.9643511470359
   grid: 65536
 training:
-  seconds: 0.2597
+  seconds: 0.2684
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.123
+    seconds: 0.1277
     solver: daqp/dual
     status: certified
     objective: 45.44948550877024
     rounds: 8
     gram_condition: 89839.02048672286
     timings:
-      resample: 0.00045
-      virtual_error: 0.00187
-      gram: 0.0158
-      solve: 0.07361
-      cuts: 0.02925
+      resample: 0.00046
+      virtual_error: 0.00181
+      gram: 0.01679
+      solve: 0.07679
+      cuts: 0.0298
       certificate: 0.00202
-    eps_selection_seconds: 0.3627
+    eps_selection_seconds: 0.3801
   - samples: 9000
-    seconds: 0.0779
+    seconds: 0.0813
     solver: daqp/dual
     status: certified
     objective: 0.8652344513487915
     rounds: 6
     gram_condition: 214372.4829433484
     timings:
-      resample: 0.00044
-      virtual_error: 0.00163
-      gram: 0.01611
-      solve: 0.03719
-      cuts: 0.02061
-      certificate: 0.00194
-    eps_selection_seconds: 0.8993
+      resample: 0.00048
+      virtual_error: 0.00164
+      gram: 0.01705
+      solve: 0.03906
+      cuts: 0.02089
+      certificate: 0.00215
+    eps_selection_seconds: 0.9441
   - samples: 9000
-    seconds: 0.0588
+    seconds: 0.0594
     solver: daqp/dual
     status: certified
     objective: 3.273975388410516
     rounds: 6
     gram_condition: 190206.42399628856
     timings:
-      resample: 0.00045
-      virtual_error: 0.00167
-      gram: 0.01645
-      solve: 0.02136
-      cuts: 0.01702
-      certificate: 0.0019
-    eps_selection_seconds: 0.8282
+      resample: 0.00047
+      virtual_error: 0.00173
+      gram: 0.01693
+      solve: 0.02117
+      cuts: 0.01716
+      certificate: 0.00199
+    eps_selection_seconds: 0.8597

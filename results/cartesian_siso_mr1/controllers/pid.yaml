@@ -14,34 +14,34 @@ passivity:
   bound: 167.05488688574115
   grid: 0
 training:
-  seconds: 0.0094
+  seconds: 0.009
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0032
+    seconds: 0.003
     solver: pid_vrft
     objective: 11.575906571825387
     fit_ts: 0.005
     timings:
-      resample: 0.00053
-      virtual_error: 0.00176
-      solve: 0.00087
+      resample: 0.00051
+      virtual_error: 0.00166
+      solve: 0.00079
   - samples: 11994
-    seconds: 0.0031
+    seconds: 0.003
     solver: pid_vrft
     objective: 1.212368105874596
     fit_ts: 0.005
     timings:
-      resample: 0.00054
-      virtual_error: 0.00184
-      solve: 0.00073
+      resample: 0.00051
+      virtual_error: 0.00166
+      solve: 0.00079
   - samples: 11994
-    seconds: 0.0031
+    seconds: 0.003
     solver: pid_vrft
     objective: 3.784511659462118
     fit_ts: 0.005
     timings:
-      resample: 0.00059
-      virtual_error: 0.00177
+      resample: 0.00055
+      virtual_error: 0.00173
       solve: 0.00074

@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0584
+  seconds: 0.0592
   solver: daqp/dual
   status: certified
   objective: 0.7598604761218024
   rounds: 6
   gram_condition: 4595929.547308772
   timings:
-    resample: 0.00108
-    virtual_error: 0.00092
-    gram: 0.01163
-    solve: 0.02289
-    cuts: 0.01985
-    certificate: 0.00204
-  eps_selection_seconds: 1.3506
+    resample: 0.00112
+    virtual_error: 0.00076
+    gram: 0.01183
+    solve: 0.02334
+    cuts: 0.02007
+    certificate: 0.00203
+  eps_selection_seconds: 1.3388

@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0571
+  seconds: 0.0616
   solver: daqp/dual
   status: certified
   objective: 0.07990519649300291
   rounds: 6
   gram_condition: 4584573.282244771
   timings:
-    resample: 0.00102
-    virtual_error: 0.0007
-    gram: 0.01089
-    solve: 0.02515
-    cuts: 0.0173
-    certificate: 0.00204
-  eps_selection_seconds: 1.612
+    resample: 0.00109
+    virtual_error: 0.00083
+    gram: 0.0113
+    solve: 0.0271
+    cuts: 0.01931
+    certificate: 0.00199
+  eps_selection_seconds: 1.673

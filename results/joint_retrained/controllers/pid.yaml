@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.003
+  seconds: 0.0032
   solver: pid_vrft
   objective: 0.42854856433994787
   fit_ts: 0.005
   timings:
-    resample: 0.00109
-    virtual_error: 0.00067
-    solve: 0.00129
+    resample: 0.00123
+    virtual_error: 0.00072
+    solve: 0.0013

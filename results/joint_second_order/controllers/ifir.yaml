@@ -139,17 +139,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0578
+  seconds: 0.0619
   solver: daqp/dual
   status: certified
   objective: 1.3206193899324548
   rounds: 8
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.00103
-    virtual_error: 0.001
-    gram: 0.01165
-    solve: 0.01633
-    cuts: 0.02581
-    certificate: 0.00194
-  eps_selection_seconds: 0.9779
+    resample: 0.00104
+    virtual_error: 0.0009
+    gram: 0.01194
+    solve: 0.01834
+    cuts: 0.02757
+    certificate: 0.00211
+  eps_selection_seconds: 0.9964

@@ -139,15 +139,15 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0197
+  seconds: 0.0189
   solver: cholesky
   status: unconstrained
   objective: 0.40699950955399067
   rounds: 1
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.00103
-    virtual_error: 0.001
-    gram: 0.01165
-    solve: 0.00383
-    certificate: 0.00216
+    resample: 0.00104
+    virtual_error: 0.0009
+    gram: 0.01194
+    solve: 0.0028
+    certificate: 0.00223

@@ -21,6 +21,6 @@ training:
   objective: 1.8234823095087815
   fit_ts: 0.005
   timings:
-    resample: 0.00121
-    virtual_error: 0.00096
-    solve: 0.00148
+    resample: 0.00116
+    virtual_error: 0.00099
+    solve: 0.00146

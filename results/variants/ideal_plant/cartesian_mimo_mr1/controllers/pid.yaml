@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0079
+  seconds: 0.0082
   solver: pid_vrft
   objective: 13.006441886922499
   fit_ts: 0.005
   timings:
-    resample: 0.00213
-    virtual_error: 0.00209
-    solve: 0.00365
+    resample: 0.00214
+    virtual_error: 0.00202
+    solve: 0.00402

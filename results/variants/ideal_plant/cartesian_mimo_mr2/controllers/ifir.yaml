@@ -375,18 +375,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 0.7735
+  seconds: 0.8148
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 12.865181233598172
   rounds: 2
   gram_condition: 8341158.88443542
   timings:
-    resample: 0.00189
-    virtual_error: 0.00205
-    gram: 0.03294
-    solve: 0.53065
-    cuts: 0.03735
-    certificate: 0.16859
+    resample: 0.00221
+    virtual_error: 0.00217
+    gram: 0.04053
+    solve: 0.55925
+    cuts: 0.04364
+    certificate: 0.16702
   objective_lower_bound: 12.863752806429659
-  eps_selection_seconds: 0.7904
+  eps_selection_seconds: 0.8245

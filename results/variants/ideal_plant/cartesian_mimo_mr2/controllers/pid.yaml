@@ -20,11 +20,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0063
+  seconds: 0.0069
   solver: pid_vrft
   objective: 22.542654897523533
   fit_ts: 0.005
   timings:
-    resample: 0.00198
-    virtual_error: 0.00215
-    solve: 0.0022
+    resample: 0.00219
+    virtual_error: 0.00221
+    solve: 0.00246

@@ -374,17 +374,17 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.02
+  seconds: 1.0059
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 29.41186099426987
   rounds: 2
   gram_condition: 47467.945172330335
   timings:
-    resample: 0.00207
-    virtual_error: 0.00249
-    gram: 0.03932
-    solve: 0.83872
-    cuts: 0.04139
-    certificate: 0.09602
-  eps_selection_seconds: 3.1224
+    resample: 0.00206
+    virtual_error: 0.00241
+    gram: 0.03952
+    solve: 0.82028
+    cuts: 0.05111
+    certificate: 0.09052
+  eps_selection_seconds: 3.0946

@@ -512,52 +512,52 @@ passivity:
   bound: 168.65355356181567
   grid: 65536
 training:
-  seconds: 0.651
+  seconds: 0.66
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.1793
+    seconds: 0.1837
     solver: daqp/dual
     status: certified
     objective: 45.07732323462326
     rounds: 8
     gram_condition: 80600.2139660143
     timings:
-      resample: 0.00043
-      virtual_error: 0.00161
-      gram: 0.01531
-      solve: 0.12952
-      cuts: 0.03072
-      certificate: 0.00175
-    eps_selection_seconds: 0.4247
+      resample: 0.0005
+      virtual_error: 0.00163
+      gram: 0.01714
+      solve: 0.13112
+      cuts: 0.0315
+      certificate: 0.00182
+    eps_selection_seconds: 0.429
   - samples: 9000
-    seconds: 0.3562
+    seconds: 0.3565
     solver: daqp/dual
     status: certified
     objective: 6.149672650581449
     rounds: 13
     gram_condition: 205002.39714433107
     timings:
-      resample: 0.00046
-      virtual_error: 0.00148
-      gram: 0.01501
-      solve: 0.28291
-      cuts: 0.05446
-      certificate: 0.00186
-    eps_selection_seconds: 0.9789
+      resample: 0.00043
+      virtual_error: 0.00161
+      gram: 0.01568
+      solve: 0.28275
+      cuts: 0.05397
+      certificate: 0.00201
+    eps_selection_seconds: 0.9942
   - samples: 9000
-    seconds: 0.1155
+    seconds: 0.1198
     solver: daqp/dual
     status: certified
     objective: 3.1849239419792865
     rounds: 6
     gram_condition: 180868.30996872825
     timings:
-      resample: 0.00043
-      virtual_error: 0.00158
-      gram: 0.01556
-      solve: 0.07531
-      cuts: 0.0208
-      certificate: 0.00184
-    eps_selection_seconds: 0.9717
+      resample: 0.00045
+      virtual_error: 0.00162
+      gram: 0.01627
+      solve: 0.07795
+      cuts: 0.02161
+      certificate: 0.00189
+    eps_selection_seconds: 0.9924

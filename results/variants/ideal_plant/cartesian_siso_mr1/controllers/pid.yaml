@@ -14,34 +14,34 @@ passivity:
   bound: 167.39612642007117
   grid: 0
 training:
-  seconds: 0.0081
+  seconds: 0.0085
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0029
+    seconds: 0.003
     solver: pid_vrft
     objective: 11.295383805305727
     fit_ts: 0.005
     timings:
-      resample: 0.0005
-      virtual_error: 0.00167
-      solve: 0.0007
+      resample: 0.00057
+      virtual_error: 0.00168
+      solve: 0.00072
   - samples: 11994
-    seconds: 0.0026
+    seconds: 0.0027
     solver: pid_vrft
     objective: 1.1903921924322352
     fit_ts: 0.005
     timings:
-      resample: 0.00045
-      virtual_error: 0.00144
-      solve: 0.00071
+      resample: 0.00049
+      virtual_error: 0.00149
+      solve: 0.00068
   - samples: 11994
-    seconds: 0.0026
+    seconds: 0.0028
     solver: pid_vrft
     objective: 3.6140796627734653
     fit_ts: 0.005
     timings:
-      resample: 0.00049
-      virtual_error: 0.00148
-      solve: 0.00068
+      resample: 0.00052
+      virtual_error: 0.00159
+      solve: 0.00071

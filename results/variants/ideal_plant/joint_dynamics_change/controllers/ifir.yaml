@@ -138,7 +138,7 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0621
+  seconds: 0.0667
   solver: daqp/dual
   status: certified
   objective: 0.09007579282288272
@@ -146,9 +146,9 @@ training:
   gram_condition: 1102010.0110866972
   timings:
     resample: 0.00099
-    virtual_error: 0.00063
-    gram: 0.01093
-    solve: 0.03085
-    cuts: 0.01699
-    certificate: 0.00175
-  eps_selection_seconds: 1.4121
+    virtual_error: 0.00074
+    gram: 0.01141
+    solve: 0.03307
+    cuts: 0.01866
+    certificate: 0.00185
+  eps_selection_seconds: 1.5233

@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0029
+  seconds: 0.0032
   solver: pid_vrft
   objective: 0.16737839644446256
   fit_ts: 0.005
   timings:
-    resample: 0.00103
-    virtual_error: 0.00061
-    solve: 0.00124
+    resample: 0.00117
+    virtual_error: 0.0007
+    solve: 0.00129

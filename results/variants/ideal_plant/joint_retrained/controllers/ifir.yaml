@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0839
+  seconds: 0.0871
   solver: daqp/dual
   status: certified
   objective: 0.02865063507145256
   rounds: 6
   gram_condition: 1123047.3136262887
   timings:
-    resample: 0.00095
-    virtual_error: 0.00063
-    gram: 0.01076
-    solve: 0.04912
-    cuts: 0.02072
-    certificate: 0.00175
-  eps_selection_seconds: 1.3336
+    resample: 0.00103
+    virtual_error: 0.0007
+    gram: 0.0111
+    solve: 0.0505
+    cuts: 0.02202
+    certificate: 0.00179
+  eps_selection_seconds: 1.3875

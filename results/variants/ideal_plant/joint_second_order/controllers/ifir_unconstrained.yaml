@@ -139,15 +139,15 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0172
+  seconds: 0.018
   solver: cholesky
   status: unconstrained
   objective: 0.020779455996704662
   rounds: 1
   gram_condition: 301624757.45324826
   timings:
-    resample: 0.00105
-    virtual_error: 0.00083
-    gram: 0.0113
-    solve: 0.00216
-    certificate: 0.00185
+    resample: 0.00106
+    virtual_error: 0.00088
+    gram: 0.01169
+    solve: 0.00233
+    certificate: 0.00202

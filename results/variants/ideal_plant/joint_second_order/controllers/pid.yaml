@@ -21,6 +21,6 @@ training:
   objective: 0.23768643512565565
   fit_ts: 0.005
   timings:
-    resample: 0.0011
-    virtual_error: 0.00083
-    solve: 0.00132
+    resample: 0.00114
+    virtual_error: 0.0008
+    solve: 0.00134

@@ -374,18 +374,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.1067
+  seconds: 1.214
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 16.60041351124877
   rounds: 2
   gram_condition: 49836.94790735728
   timings:
-    resample: 0.00198
-    virtual_error: 0.00222
-    gram: 0.04195
-    solve: 0.94751
-    cuts: 0.04679
-    certificate: 0.06624
+    resample: 0.00213
+    virtual_error: 0.00246
+    gram: 0.04631
+    solve: 1.03592
+    cuts: 0.05188
+    certificate: 0.07533
   objective_lower_bound: 16.59975676847405
-  eps_selection_seconds: 2.515
+  eps_selection_seconds: 2.7171

@@ -512,42 +512,42 @@ passivity:
   bound: 161.9643511470359
   grid: 65536
 training:
-  seconds: 0.2433
+  seconds: 0.2752
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.1161
+    seconds: 0.1303
     solver: daqp/dual
     status: certified
     objective: 45.44948550877024
     rounds: 8
     gram_condition: 89839.02048672286
     timings:
-      resample: 0.00046
-      virtual_error: 0.00175
-      gram: 0.01539
-      solve: 0.06929
-      cuts: 0.0274
-      certificate: 0.00182
-    eps_selection_seconds: 0.3456
+      resample: 0.00047
+      virtual_error: 0.00181
+      gram: 0.01641
+      solve: 0.07791
+      cuts: 0.03166
+      certificate: 0.00207
+    eps_selection_seconds: 0.3817
   - samples: 9000
-    seconds: 0.0731
+    seconds: 0.0836
     solver: daqp/dual
     status: certified
     objective: 0.8652344513487915
     rounds: 6
     gram_condition: 214372.4829433484
     timings:
-      resample: 0.00044
-      virtual_error: 0.00164
-      gram: 0.01525
-      solve: 0.03457
-      cuts: 0.01944
-      certificate: 0.00177
-    eps_selection_seconds: 0.8233
+      resample: 0.00048
+      virtual_error: 0.00191
+      gram: 0.01742
+      solve: 0.03952
+      cuts: 0.02233
+      certificate: 0.00197
+    eps_selection_seconds: 0.9386
   - samples: 9000
-    seconds: 0.0541
+    seconds: 0.0613
     solver: daqp/dual
     status: certified
     objective: 3.273975388410516
@@ -555,9 +555,9 @@ training:
     gram_condition: 190206.42399628856
     timings:
       resample: 0.00046
-      virtual_error: 0.0015
-      gram: 0.01499
-      solve: 0.01943
-      cuts: 0.01602
-      certificate: 0.00174
-    eps_selection_seconds: 0.7753
+      virtual_error: 0.0019
+      gram: 0.01688
+      solve: 0.02236
+      cuts: 0.01773
+      certificate: 0.002
+    eps_selection_seconds: 0.8514

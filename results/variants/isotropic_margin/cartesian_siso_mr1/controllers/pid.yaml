@@ -14,34 +14,34 @@ passivity:
   bound: 167.05488688574115
   grid: 0
 training:
-  seconds: 0.0082
+  seconds: 0.0098
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0027
+    seconds: 0.0031
     solver: pid_vrft
     objective: 11.575906571825387
     fit_ts: 0.005
     timings:
-      resample: 0.00047
-      virtual_error: 0.00153
-      solve: 0.00071
+      resample: 0.00056
+      virtual_error: 0.00181
+      solve: 0.00072
   - samples: 11994
-    seconds: 0.0028
+    seconds: 0.0033
     solver: pid_vrft
     objective: 1.212368105874596
     fit_ts: 0.005
     timings:
-      resample: 0.0005
-      virtual_error: 0.00162
-      solve: 0.00068
+      resample: 0.00059
+      virtual_error: 0.00196
+      solve: 0.00076
   - samples: 11994
-    seconds: 0.0027
+    seconds: 0.0034
     solver: pid_vrft
     objective: 3.784511659462118
     fit_ts: 0.005
     timings:
-      resample: 0.00048
-      virtual_error: 0.00152
-      solve: 0.00066
+      resample: 0.00056
+      virtual_error: 0.00203
+      solve: 0.00077

@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0032
+  seconds: 0.0036
   solver: pid_vrft
   objective: 0.42854856433994787
   fit_ts: 0.005
   timings:
-    resample: 0.00115
-    virtual_error: 0.0007
-    solve: 0.00131
+    resample: 0.00134
+    virtual_error: 0.00081
+    solve: 0.0014

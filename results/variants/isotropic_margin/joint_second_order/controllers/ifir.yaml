@@ -139,17 +139,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0594
+  seconds: 0.0653
   solver: daqp/dual
   status: certified
   objective: 1.3206193899324548
   rounds: 8
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.00117
-    virtual_error: 0.00096
-    gram: 0.01215
-    solve: 0.01652
-    cuts: 0.02654
-    certificate: 0.0021
-  eps_selection_seconds: 0.975
+    resample: 0.0012
+    virtual_error: 0.00107
+    gram: 0.01302
+    solve: 0.0192
+    cuts: 0.02868
+    certificate: 0.00215
+  eps_selection_seconds: 1.0266

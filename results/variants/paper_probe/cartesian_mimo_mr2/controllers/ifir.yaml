@@ -375,17 +375,17 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 0.9389
+  seconds: 0.8418
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 9.72545285742434
   rounds: 2
   gram_condition: 10662286.2807301
   timings:
-    resample: 0.00193
-    virtual_error: 0.00218
-    gram: 0.03707
-    solve: 0.74544
-    cuts: 0.07258
-    certificate: 0.07969
+    resample: 0.00203
+    virtual_error: 0.00224
+    gram: 0.03978
+    solve: 0.64932
+    cuts: 0.06668
+    certificate: 0.08176
   objective_lower_bound: 9.723015000668397

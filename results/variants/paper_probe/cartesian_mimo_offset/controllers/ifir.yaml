@@ -374,16 +374,16 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.0688
+  seconds: 0.9838
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 9.793692250942318
   rounds: 2
   gram_condition: 373819.42691105
   timings:
-    resample: 0.00216
-    virtual_error: 0.00242
-    gram: 0.04028
-    solve: 0.87842
-    cuts: 0.04598
-    certificate: 0.09952
+    resample: 0.002
+    virtual_error: 0.0021
+    gram: 0.04262
+    solve: 0.80202
+    cuts: 0.03015
+    certificate: 0.10496

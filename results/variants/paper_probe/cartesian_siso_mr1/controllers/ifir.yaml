@@ -512,49 +512,49 @@ passivity:
   bound: 84.98788578481589
   grid: 65536
 training:
-  seconds: 0.2869
+  seconds: 0.2963
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.0247
+    seconds: 0.0259
     solver: daqp/dual
     status: certified
     objective: 8.461137695701936
     rounds: 4
     gram_condition: 2473954.422004051
     timings:
-      resample: 0.00041
-      virtual_error: 0.00152
-      gram: 0.01474
-      solve: 0.00254
-      cuts: 0.00353
-      certificate: 0.00195
+      resample: 0.00044
+      virtual_error: 0.00165
+      gram: 0.01558
+      solve: 0.00268
+      cuts: 0.00373
+      certificate: 0.00186
   - samples: 9000
-    seconds: 0.1643
+    seconds: 0.1687
     solver: daqp/dual
     status: certified
     objective: 0.9484038425996388
     rounds: 8
     gram_condition: 3534890.461095592
     timings:
-      resample: 0.0004
-      virtual_error: 0.00149
-      gram: 0.0154
-      solve: 0.11257
-      cuts: 0.0326
-      certificate: 0.00181
+      resample: 0.00046
+      virtual_error: 0.00156
+      gram: 0.01602
+      solve: 0.11515
+      cuts: 0.03356
+      certificate: 0.00192
   - samples: 9000
-    seconds: 0.0979
+    seconds: 0.1017
     solver: daqp/dual
     status: certified
     objective: 2.6769857555798047
     rounds: 6
     gram_condition: 3591719.389769152
     timings:
-      resample: 0.00041
-      virtual_error: 0.00165
-      gram: 0.01518
-      solve: 0.05765
-      cuts: 0.0212
-      certificate: 0.0018
+      resample: 0.00042
+      virtual_error: 0.00164
+      gram: 0.0161
+      solve: 0.05928
+      cuts: 0.02236
+      certificate: 0.0019

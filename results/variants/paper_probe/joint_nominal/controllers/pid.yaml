@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0031
+  seconds: 0.0034
   solver: pid_vrft
   objective: 2.9957124945166242
   fit_ts: 0.005
   timings:
-    resample: 0.00112
-    virtual_error: 0.00069
-    solve: 0.00134
+    resample: 0.00121
+    virtual_error: 0.00074
+    solve: 0.00149

@@ -138,16 +138,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0298
+  seconds: 0.0301
   solver: daqp/dual
   status: certified
   objective: 0.011667674798135458
   rounds: 5
   gram_condition: 4044766.4234847813
   timings:
-    resample: 0.00114
-    virtual_error: 0.00082
-    gram: 0.01197
-    solve: 0.00522
-    cuts: 0.00843
-    certificate: 0.00225
+    resample: 0.00111
+    virtual_error: 0.00088
+    gram: 0.01218
+    solve: 0.00519
+    cuts: 0.00867
+    certificate: 0.00207

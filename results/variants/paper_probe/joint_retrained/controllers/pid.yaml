@@ -20,6 +20,6 @@ training:
   objective: 0.01826840930507974
   fit_ts: 0.005
   timings:
-    resample: 0.00119
-    virtual_error: 0.00081
-    solve: 0.00156
+    resample: 0.00126
+    virtual_error: 0.00088
+    solve: 0.00147

@@ -139,16 +139,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 1.0188
+  seconds: 0.9917
   solver: daqp/dual
   status: certified
   objective: 1.9893380406916987
   rounds: 21
   gram_condition: 33009076.753369536
   timings:
-    resample: 0.00105
-    virtual_error: 0.00085
-    gram: 0.01157
-    solve: 0.5548
-    cuts: 0.09871
-    certificate: 0.35178
+    resample: 0.00103
+    virtual_error: 0.00099
+    gram: 0.01152
+    solve: 0.54973
+    cuts: 0.0968
+    certificate: 0.33159

@@ -139,15 +139,15 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0179
+  seconds: 0.0183
   solver: cholesky
   status: unconstrained
   objective: 0.6358210888402455
   rounds: 1
   gram_condition: 33009076.753369536
   timings:
-    resample: 0.00105
-    virtual_error: 0.00085
-    gram: 0.01157
-    solve: 0.00249
-    certificate: 0.00198
+    resample: 0.00103
+    virtual_error: 0.00099
+    gram: 0.01152
+    solve: 0.00281
+    certificate: 0.00193

@@ -16,11 +16,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0036
+  seconds: 0.0034
   solver: pid_vrft
   objective: 3.064610058869726
   fit_ts: 0.005
   timings:
-    resample: 0.00117
-    virtual_error: 0.00097
-    solve: 0.00148
+    resample: 0.00111
+    virtual_error: 0.00087
+    solve: 0.00142

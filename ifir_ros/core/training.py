@@ -114,9 +114,9 @@ def _train(data, config, progress=None):
             result.specs[name], result.plant = _train_ifir_by_prediction(
                 data, model, pid, (eps, matrix), gram, fit_gram, config, stage_times, cond, ridge, result.report,
                 say)
-        else:
+        else:   # the synthesis ignores the margin of an unconstrained fit
             result.specs[name] = _train_ifir(name, gram, fit_gram, config, passive, eps, stage_times, cond,
-                                             ridge, say, matrix=matrix if passive else None)
+                                             ridge, say, matrix=matrix)
         result.report['controllers'][name] = result.specs[name].training
     if 'pid' in config['baselines']:
         result.specs['pid'] = pid
@@ -145,10 +145,15 @@ def _epsilon(config, pid, report, say):
     if config['passivity.eps_rule'] == 'pid':
         say(f'eps: {eps:.4g} = max(passivity.eps, {config["passivity.eps_fraction"]:g} x the PID margin '
             f'{max(float(pid.passivity["bound"]), 0.0):.4g})' + _matrix_note(matrix))
-    report['eps'] = {'rule': config['passivity.eps_rule'], 'value': float(eps)}
-    if matrix is not None:
-        report['eps']['margin_eigenvalues'] = np.linalg.eigvalsh(matrix).tolist()
+    report['eps'] = _with_eigenvalues({'rule': config['passivity.eps_rule'], 'value': float(eps)}, matrix)
     return eps, matrix
+
+
+def _with_eigenvalues(entry, matrix):
+    """``entry`` with the matrix margin's ``margin_eigenvalues`` where there is one."""
+    if matrix is not None:
+        entry['margin_eigenvalues'] = np.linalg.eigvalsh(matrix).tolist()
+    return entry
 
 
 def _matrix_note(matrix):
@@ -218,9 +223,7 @@ def _train_ifir_by_prediction(data, model, pid, pid_rule, gram, fit_gram, config
         candidates.setdefault(eps, matrix)
     for eps in sorted(candidates):
         matrix = candidates[eps]
-        entry = {'eps': float(eps)}
-        if matrix is not None:
-            entry['margin_eigenvalues'] = np.linalg.eigvalsh(matrix).tolist()
+        entry = _with_eigenvalues({'eps': float(eps)}, matrix)
         tried.append(entry)
         try:
             spec = _train_ifir('ifir', gram, fit_gram, config, True, eps, stage_times, cond, ridge, say,
@@ -233,16 +236,16 @@ def _train_ifir_by_prediction(data, model, pid, pid_rule, gram, fit_gram, config
         entry['predicted_step_nrmse'] = score if np.isfinite(score) else None
         say(f'eps {eps:.4g}: predicted step NRMSE {score:.4g}')
         if best is None or score < best[0]:
-            best = (score, eps, matrix, spec)
+            best = (score, entry, spec)
     if best is None:
         raise SynthesisError('ifir: no eps candidate gave a certified passive controller '
                              f'(passivity.eps_fractions {fractions})')
-    score, eps, matrix, spec = best
+    score, chosen, spec = best
+    eps = chosen['eps']
     seconds = time.perf_counter() - t0
-    report['eps'] = {'rule': 'predicted', 'value': float(eps), 'candidates': tried,
-                     'seconds': round(seconds, 4)}
-    if matrix is not None:
-        report['eps']['margin_eigenvalues'] = np.linalg.eigvalsh(matrix).tolist()
+    report['eps'] = {'rule': 'predicted', 'value': eps, 'candidates': tried, 'seconds': round(seconds, 4)}
+    if 'margin_eigenvalues' in chosen:
+        report['eps']['margin_eigenvalues'] = chosen['margin_eigenvalues']
     spec.training['eps_selection_seconds'] = round(seconds, 4)
     say(f'eps: {eps:.4g} (the lowest predicted step NRMSE, {score:.4g}, of {len(tried)} candidates; '
         f'{seconds:.2f} s)')

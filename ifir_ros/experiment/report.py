@@ -130,13 +130,11 @@ def margin_line(training):
     per-axis SISO designs)."""
     if 'per_axis' in training:
         return "Theorem 1's margin, per axis: " + '; '.join(
-            f'{"xyz"[i]}: {_margin_text(r.get("eps") or {})}' for i, r in enumerate(training['per_axis'])) + '.'
-    return f"Theorem 1's margin: {_margin_text(training.get('eps') or {})}."
+            f'{"xyz"[i]}: {_margin_text(r["eps"])}' for i, r in enumerate(training['per_axis'])) + '.'
+    return f"Theorem 1's margin: {_margin_text(training['eps'])}."
 
 
 def _margin_text(eps):
-    if not eps:
-        return 'not recorded'
     text = f'ε = {eps["value"]:.4g} (`passivity.eps_rule: {eps["rule"]}`'
     if 'candidates' in eps:
         text += f', the lowest predicted step NRMSE of {len(eps["candidates"])} candidates'

@@ -250,8 +250,10 @@ def test_hot_swap_of_a_large_file_keeps_the_loop_commanding(tmp_path):
     big_update = _large_file(tmp_path / 'big_update.yaml', 1e-6)
     big_param = _large_file(tmp_path / 'big_param.yaml', 2e-6)
     params = write_params(tmp_path / 'p.yaml', {
+        # The shortest diagnostics window the node allows: a load of 0.25 s (what a fast machine
+        # takes for this file) still spans several windows.
         'bridge': BRIDGE, 'controller': dict(LENIENT, controller_file=str(tmp_path / 'pi.yaml'),
-                                             diagnostics_period=0.25)})
+                                             diagnostics_period=0.05)})
     s = Session(tmp_path, params)
     windows = []
     try:
@@ -279,8 +281,8 @@ def test_hot_swap_of_a_large_file_keeps_the_loop_commanding(tmp_path):
     for source, t0, t1, diags, stolen in windows:
         loading = _loading_windows(diags)
         rates, gaps, cpu = (np.array(x) for x in zip(*loading))
-        print(f'{source}: load seen for {t1 - t0:.2f} s; while loading: published '
-              f'{rates.min():.0f}-{rates.max():.0f} Hz, worst command gap {1e3 * gaps.max():.1f} ms, '
+        print(f'{source}: load seen for {t1 - t0:.2f} s, {len(loading)} windows; while loading: '
+              f'published {rates.min():.0f}-{rates.max():.0f} Hz, worst command gap {1e3 * gaps.max():.1f} ms, '
               f'longest callback {1e3 * cpu.max():.2f} ms cpu; {1e3 * stolen:.0f} ms stolen meanwhile')
         assert len(loading) >= 2  # a load long enough to stall a loop that did it inline
         # The loop went on commanding while the worker loaded: a loop stalled by the load would

@@ -233,6 +233,11 @@ def _large_file(path, tap):
     return path
 
 
+# Worst gap between commands allowed while a load is pending [s]: 20 ticks. Loaded 2-core runs
+# showed at most 14 ms; the test's load takes 0.2 s or more, so an inline one leaves a longer gap.
+LOAD_COMMAND_GAP_BOUND = 0.1
+
+
 def _loading_windows(diags):
     """The controller's diagnostics windows that end with a load pending, each with the one
     before it: (published rate [Hz], worst command gap [s], longest callback [s cpu])."""
@@ -284,12 +289,13 @@ def test_hot_swap_of_a_large_file_keeps_the_loop_commanding(tmp_path):
         print(f'{source}: load seen for {t1 - t0:.2f} s, {len(loading)} windows; while loading: '
               f'published {rates.min():.0f}-{rates.max():.0f} Hz, worst command gap {1e3 * gaps.max():.1f} ms, '
               f'longest callback {1e3 * cpu.max():.2f} ms cpu; {1e3 * stolen:.0f} ms stolen meanwhile')
-        assert len(loading) >= 2  # a load long enough to stall a loop that did it inline
-        # The loop went on commanding while the worker loaded: a loop stalled by the load would
-        # publish nothing for seconds (windows at 0 Hz). A loaded machine may slow one window, so
-        # the rate bound is on the median; no window may be silent. No callback of its thread ran
-        # long.
-        assert rates.min() > 0.0 and np.median(rates) >= 100.0, rates
+        # A load that, done inline, would stall the loop for longer than the gap bound below.
+        assert len(loading) >= 4
+        # The loop went on commanding while the worker loaded: an inline load leaves a gap between
+        # commands as long as itself. The gap bound allows the steal on top; a loaded machine may
+        # slow one window, so the rate bound is on the median. No callback of its thread ran long.
+        assert gaps.max() <= LOAD_COMMAND_GAP_BOUND + stolen, (gaps, stolen)
+        assert np.median(rates) >= 100.0, rates
         assert cpu.max() <= CALLBACK_CPU_BOUND + stolen, (cpu, stolen)
 
 

@@ -192,3 +192,87 @@ def test_fit_arx_with_friction_recovers_a_coulomb_term_and_the_loop_sees_it():
         prev_u = 1.0 * e + 5.0 * integral
     np.testing.assert_allclose(with_f[:, 0], expected, atol=1e-9)
     assert np.all(with_f[50:, 0] < without[50:, 0])
+
+
+def _impedance_response(M, D, T, w):
+    """P(jw) = ((jw M + D) e^{jwT})^-1 at each w: (K, nc, nc)."""
+    return np.stack([np.linalg.inv((1j * x * M + D) * np.exp(1j * x * T)) for x in w])
+
+
+def test_fit_impedance_recovers_mass_damping_and_delay():
+    M = np.array([[5.0, 0.8, -0.3], [0.8, 4.0, 0.2], [-0.3, 0.2, 11.0]])
+    D = np.array([[30.0, -4.0, 2.0], [-4.0, 20.0, 1.0], [2.0, 1.0, 150.0]])
+    w = np.geomspace(1.0, 100.0, 24)
+    M_fit, D_fit, T_fit = prediction.fit_impedance(w, _impedance_response(M, D, 0.0035, w))
+    assert T_fit == pytest.approx(0.0035)
+    np.testing.assert_allclose(M_fit, M, atol=1e-9)
+    np.testing.assert_allclose(D_fit, D, atol=1e-7)
+    # A response no positive mass explains (a spring, -1/(w^2 K) on the imaginary part) is refused.
+    assert prediction.fit_impedance(w, np.stack([np.eye(3) * 1j * x / 50.0 for x in w])) is None
+
+
+def test_impedance_plant_is_the_zero_order_hold_model_with_the_delay_in_whole_ticks():
+    M = np.array([[2.0, 0.5], [0.5, 1.0]])
+    D = np.array([[6.0, 1.0], [1.0, 3.0]])
+    plant = prediction.impedance_plant(M, D, 0.0036, DT)
+    # Against scipy's discretisation of dv/dt = -M^-1 D v + M^-1 u.
+    Ad, Bd, *_ = signal.cont2discrete((-np.linalg.solve(M, D), np.linalg.inv(M), np.eye(2),
+                                       np.zeros((2, 2))), DT, method='zoh')
+    np.testing.assert_allclose(plant.A, Ad, atol=1e-12)
+    np.testing.assert_allclose(plant.B, Bd, atol=1e-12)
+    # At rest under a constant force the velocity is D^-1 u; the delay is 4 whole ticks.
+    np.testing.assert_allclose(np.linalg.solve(np.eye(2) - plant.A, plant.B), np.linalg.inv(D), rtol=1e-9)
+    assert len(plant.correction) == 5
+    np.testing.assert_array_equal(plant.correction[4], np.eye(2))
+    assert not plant.correction[:4].any()
+
+
+def test_a_record_of_one_period_gets_the_impedance_and_its_delay():
+    # 1 / (J s + d), 4 ms of delay, zero-order hold at 1 kHz; 1.5 periods leave 1.26 steady ones.
+    J, d, delay = 0.1, 2.0, 4
+    bc, ac, _ = signal.cont2discrete(([1.0], [J, d]), DT, method='zoh')
+    b, a = np.concatenate([np.zeros(delay), np.ravel(bc)]), np.ravel(ac)
+    data, _ = _multisine_record(b, a, n_periods=1.5)
+    assert prediction.line_response(data) is None
+    model = prediction.line_corrected_plant(data)
+    assert len(model.correction) == delay + 1
+    assert model.A[0, 0] == pytest.approx(-a[1], abs=1e-4)
+    # The predicted loop: a PI crossing over at 60 rad/s, where the delay costs 0.24 rad.
+    held = np.zeros((delay + 1, 1, 1))
+    held[delay] = 1.0
+    exact = prediction.ArxPlant(A=-a[None, 1:], B=np.ravel(bc)[None, 1:], ts=DT, correction=held)
+    without = prediction.fit_arx(data.u, data.y, DT, segments=data.segments, friction=True)
+    r = np.zeros((2500, 1))
+    r[200:] = 1.0
+    pi = {'pid': pid_spec(J * 60, d * 60, 0.0)}
+    ref = ReferenceModel.first_order(1 / 60)
+    want, got, arx = (prediction.predict_nrmse(p, pi, {'step': r}, ref)['step']['pid']
+                      for p in (exact, model, without))
+    print(f'step NRMSE of the PI: true plant {want:.4f}, impedance model {got:.4f}, ARX(1) {arx:.4f}')
+    assert got == pytest.approx(want, rel=0.05)
+    assert abs(arx - want) > 4 * abs(got - want)
+
+
+def test_the_impedance_is_fitted_without_the_coulomb_term_and_the_model_keeps_it():
+    # J dv/dt = u - d v - Fc tanh(v / vs) at 1 kHz, on one period and a half of the multisine.
+    J, d, Fc = 0.1, 2.0, 0.3
+    a1, b1 = np.exp(-d / J * DT), (1 - np.exp(-d / J * DT)) / d
+    linear, _ = _multisine_record([0.0, b1], [1.0, -a1], n_periods=1.5)
+    u = linear.u[:, 0]
+    vs = prediction.FRICTION_SPEED * np.sqrt(np.mean(linear.y ** 2))
+    y = np.zeros_like(u)
+    for _ in range(3):   # the ARX rule's smoothing speed is 0.2 of the rms output: iterate to it
+        for t in range(1, len(u)):
+            y[t] = a1 * y[t - 1] + b1 * (u[t - 1] - Fc * np.tanh(y[t - 1] / vs))
+        vs = prediction.FRICTION_SPEED * np.sqrt(np.mean(y ** 2))
+    data = replace(linear, y=y[:, None])
+    model = prediction.line_corrected_plant(data)
+    # The fit's damping is the plant's, not the describing function's larger one.
+    M_fit, D_fit, _ = prediction.fit_impedance(*prediction.line_response(data, 1.0))
+    damping = 1 / np.linalg.solve(np.eye(1) - model.A, model.B)[0, 0]
+    print(f'damping {d}: {damping:.3f} fitted with the friction term out, {D_fit[0, 0]:.3f} from the '
+          f'raw lines')
+    assert damping == pytest.approx(d, rel=0.02)
+    assert D_fit[0, 0] > 1.2 * d
+    # The Coulomb force stays in the model, as the ARX fit found it.
+    np.testing.assert_allclose(np.linalg.solve(model.B, model.friction), [[-Fc]], rtol=0.02)

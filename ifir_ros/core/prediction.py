@@ -11,6 +11,14 @@ into the model, which a higher-order equation-error ARX fit does not: fitted to 
 records, orders 3 to 8 put fast poles and zeros into the model that make the loop diverge with
 controllers that are stable on the simulated FR3.
 
+A record with one period of steady data per segment but fewer than two (the Cartesian probe: 1.3
+per direction) gives lines too rough to interpolate, but enough to fix a rigid impedance
+(M s + D) e^{sT} across all of them (``fit_impedance``): the mass where the loop crosses over, the
+damping and the torque path's delay, which the ARX fit at 1 kHz does not find (it put 22 kg on the
+heavy direction where the lines show 9-13 kg from 10 to 100 rad/s). The ARX fit's Coulomb term is
+taken out of the lines first and kept in the model (``impedance_plant``). Records without lines
+keep the ARX model with its Coulomb term.
+
 Each trained controller then runs against the model at the probe's 1 kHz with the runtime's timing:
 the iFIR at its own period on the mean of the samples since its last tick, its command held; the
 PID every tick (its gains are rate-free). The NRMSE is taken against y* = M_r(r) as the evaluation
@@ -19,6 +27,7 @@ does.
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.linalg import expm
 
 from .controller_spec import make_controller
 from .errors import InputError
@@ -38,6 +47,11 @@ FRICTION_SPEED = 0.2
 # (the Cartesian probe holds 1.3 per direction between its settle and taper), the transients of the
 # segment's start leak into the fitted lines. Elsewhere the ARX model stands alone.
 MIN_PERIODS = 2.0
+# The impedance model takes lines from one period of steady data per segment on: a sinusoid fit
+# needs the fundamental's whole period to tell the lines apart from the offset and the drift.
+IMPEDANCE_MIN_PERIODS = 1.0
+# Delays the impedance's e^{sT} is fitted over [s]: the torque path's delay and filters, 0 to 12 ms.
+IMPEDANCE_DELAYS = np.arange(0.0, 0.0125, 0.0005)
 # Samples skipped after a segment's settle and fade-in before its lines are fitted: the PD loop's
 # transient [s].
 TRANSIENT_S = 0.5
@@ -115,7 +129,7 @@ def fit_arx(u, y, ts, order=ARX_ORDER, segments=None, friction=False, friction_s
                     friction=theta[:, 2 * n:] if friction else None, friction_speed=speed)
 
 
-def line_response(data):
+def line_response(data, min_periods=MIN_PERIODS):
     """Frequency response at the probe's excited lines, or None when the record cannot give it.
 
     Per segment, sinusoids at the lines (plus an offset and a drift) are fitted by least squares to
@@ -126,7 +140,7 @@ def line_response(data):
     Returns
     -------
     (w, P) : ((K,) ndarray [rad/s], (K, nc, nc) complex ndarray), or None when the meta names no
-    periodic excitation or a segment holds fewer than ``MIN_PERIODS`` periods of steady data.
+    periodic excitation or a segment holds fewer than ``min_periods`` periods of steady data.
     """
     exc = data.meta.get('excitation') or {}
     w, period = exc.get('frequencies_rad_s'), exc.get('period_s')
@@ -139,7 +153,7 @@ def line_response(data):
     U, Y = [], []
     for a, b in zip(starts, list(starts[1:]) + [len(data.u)]):
         i0, i1 = a + skip, b - int(round(taper / data.ts))
-        if (i1 - i0) * data.ts < MIN_PERIODS * period:
+        if (i1 - i0) * data.ts < min_periods * period:
             return None
         t = np.arange(i1 - i0) * data.ts
         basis = np.concatenate([np.cos(np.outer(t, w)), np.sin(np.outer(t, w)),
@@ -190,14 +204,65 @@ def correction_fir(w, D, ts, n_fft=FIR_FFT):
     return taps
 
 
+def fit_impedance(w, P, delays=IMPEDANCE_DELAYS):
+    """Rigid impedance Z(s) = (M s + D) e^{sT} fitted to a plant's response P = Z^-1 at the lines.
+
+    For each delay T, M and D are linear least squares on P^-1 e^{-jwT} = jw M + D, entry by
+    entry over every line, then symmetrised; the delay with the smallest residual and a positive
+    definite M is kept.
+
+    Returns
+    -------
+    (M, D, T) : ((nc, nc), (nc, nc), float), or None when no delay gives a positive definite M.
+    """
+    w = np.asarray(w, float)
+    Z = np.linalg.inv(P)                                                 # (K, nc, nc)
+    basis = np.concatenate([np.stack([np.zeros_like(w), np.ones_like(w)], 1),    # Re: D
+                            np.stack([w, np.zeros_like(w)], 1)])                 # Im: w M
+    nc = Z.shape[1]
+    best = None
+    for T in delays:
+        shifted = (Z * np.exp(-1j * w * T)[:, None, None]).reshape(w.size, -1)
+        target = np.concatenate([shifted.real, shifted.imag])            # (2K, nc nc)
+        coef, residual = np.linalg.lstsq(basis, target, rcond=None)[:2]
+        M, D = (c.reshape(nc, nc) for c in coef)
+        M, D = (M + M.T) / 2, (D + D.T) / 2
+        cost = float(np.sum(residual))
+        if np.linalg.eigvalsh(M)[0] > 0 and (best is None or cost < best[0]):
+            best = (cost, M, D, float(T))
+    return None if best is None else best[1:]
+
+
+def impedance_plant(M, D, T, ts, friction_force=None, friction_speed=None):
+    """The plant M dv/dt = u(t - T) - D v - f(v) as an ArxPlant at ts.
+
+    The rigid part is exact under a zero-order hold; the delay is rounded to whole periods, a
+    correction FIR with one identity tap. ``friction_force`` (nc, nc) maps tanh(v / friction_speed)
+    to a force, applied like the input.
+    """
+    nc = M.shape[0]
+    generator = np.zeros((2 * nc, 2 * nc))
+    generator[:nc, :nc] = -np.linalg.solve(M, D)
+    generator[:nc, nc:] = np.linalg.inv(M)
+    held = expm(generator * ts)
+    A, B = held[:nc, :nc], held[:nc, nc:]
+    delay = int(round(T / ts))
+    correction = np.zeros((delay + 1, nc, nc))
+    correction[delay] = np.eye(nc)
+    return ArxPlant(A=A, B=B, ts=float(ts), correction=correction,
+                    friction=None if friction_force is None else B @ friction_force,
+                    friction_speed=friction_speed)
+
+
 def line_corrected_plant(data):
     """The prediction's plant at the record's own period: ARX(1) corrected at the lines where the
-    record allows, else ARX(1) with Coulomb friction.
+    record has two periods per segment, a rigid impedance fitted to them where it has one, else
+    ARX(1) with Coulomb friction.
 
     Returns
     -------
     ArxPlant
-        ``correction`` is None where ``line_response`` gives nothing (then the ARX model alone).
+        ``correction`` is None where the record gives no lines (then the ARX model alone).
     """
     lines = line_response(data)
     # The response at the lines is the best linear approximation at the probe's amplitude, so it
@@ -207,11 +272,23 @@ def line_corrected_plant(data):
     plant = fit_arx(data.u, data.y, data.ts, order=ARX_ORDER, segments=data.segments,
                     friction=lines is None)
     if lines is None:
-        return plant
+        return _impedance_or_arx(data, plant)
     w, P = lines
     Pa = arx_response(plant, w)
     D = np.stack([P[k] @ np.linalg.inv(Pa[k]) for k in range(w.size)])
     return replace(plant, correction=correction_fir(w, D, data.ts))
+
+
+def _impedance_or_arx(data, arx):
+    """The impedance fitted to the lines of one period, with ``arx``'s Coulomb term taken out of
+    them (as a force added to the input) and kept in the model; ``arx`` where that cannot be had."""
+    force = np.linalg.solve(arx.B, arx.friction)
+    coulomb = np.tanh(data.y / arx.friction_speed) @ force.T
+    lines = line_response(replace(data, u=data.u + coulomb), IMPEDANCE_MIN_PERIODS)
+    fit = None if lines is None else fit_impedance(*lines)
+    if fit is None:
+        return arx
+    return impedance_plant(*fit, data.ts, friction_force=force, friction_speed=arx.friction_speed)
 
 
 def simulate_closed_loop(plant, spec, r):

@@ -171,10 +171,12 @@ def plant_line(setup):
 def prediction_lines(res, setup):
     """The NRMSE the trainer predicted from the probe data beside what the simulation measured."""
     lines = ['## Predicted before the evaluation (from the probe data alone)', '',
-             'A first-order ARX plant model fitted to the probe record, corrected to the frequency '
-             'response measured at the probe\'s lines where the record is periodic in steady state '
-             '(`core/prediction.py`), in closed loop at 1 kHz with each trained controller at its own '
-             'rate on the same references.' + changed_load_caveat(setup), '',
+             'A plant model of the probe record (`core/prediction.py`): a first-order ARX model '
+             'corrected to the frequency response at the probe\'s lines where each segment holds two '
+             'periods in steady state, a rigid impedance (M s + D) e^{sT} fitted to the lines where it '
+             'holds one, the ARX model with a Coulomb term where it holds less. It runs in closed loop '
+             'at 1 kHz with each trained controller at its own rate on the same references.'
+             + changed_load_caveat(setup), '',
              '| profile | PID predicted | PID measured | iFIR predicted | iFIR measured | '
              'iFIR unconstrained predicted | measured |', '|' + '---|' * 7]
     warnings = []

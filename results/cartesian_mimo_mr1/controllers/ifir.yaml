@@ -374,17 +374,17 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.0006
+  seconds: 0.9476
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 29.60966419502889
   rounds: 2
   gram_condition: 49836.94790735728
   timings:
-    resample: 0.00231
-    virtual_error: 0.00244
-    gram: 0.03955
-    solve: 0.82605
-    cuts: 0.03575
-    certificate: 0.09447
-  eps_selection_seconds: 3.3917
+    resample: 0.00185
+    virtual_error: 0.00211
+    gram: 0.04155
+    solve: 0.77031
+    cuts: 0.03697
+    certificate: 0.09483
+  eps_selection_seconds: 3.0821

@@ -20,11 +20,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0071
+  seconds: 0.0063
   solver: pid_vrft
   objective: 23.55056242680462
   fit_ts: 0.005
   timings:
-    resample: 0.00227
-    virtual_error: 0.0023
-    solve: 0.00255
+    resample: 0.00207
+    virtual_error: 0.00209
+    solve: 0.00218

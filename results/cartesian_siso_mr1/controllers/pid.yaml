@@ -14,19 +14,19 @@ passivity:
   bound: 167.05488688574115
   grid: 0
 training:
-  seconds: 0.009
+  seconds: 0.0086
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.003
+    seconds: 0.0026
     solver: pid_vrft
     objective: 11.575906571825387
     fit_ts: 0.005
     timings:
-      resample: 0.00051
-      virtual_error: 0.00166
-      solve: 0.00079
+      resample: 0.00045
+      virtual_error: 0.00152
+      solve: 0.00064
   - samples: 11994
     seconds: 0.003
     solver: pid_vrft
@@ -34,14 +34,14 @@ training:
     fit_ts: 0.005
     timings:
       resample: 0.00051
-      virtual_error: 0.00166
-      solve: 0.00079
+      virtual_error: 0.00175
+      solve: 0.0007
   - samples: 11994
     seconds: 0.003
     solver: pid_vrft
     objective: 3.784511659462118
     fit_ts: 0.005
     timings:
-      resample: 0.00055
-      virtual_error: 0.00173
-      solve: 0.00074
+      resample: 0.00056
+      virtual_error: 0.00168
+      solve: 0.00072

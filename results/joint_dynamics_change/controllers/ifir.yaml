@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0592
+  seconds: 0.0506
   solver: daqp/dual
   status: certified
   objective: 0.7598604761218024
   rounds: 6
   gram_condition: 4595929.547308772
   timings:
-    resample: 0.00112
-    virtual_error: 0.00076
-    gram: 0.01183
-    solve: 0.02334
-    cuts: 0.02007
-    certificate: 0.00203
-  eps_selection_seconds: 1.3388
+    resample: 0.00103
+    virtual_error: 0.00066
+    gram: 0.01071
+    solve: 0.01953
+    cuts: 0.01686
+    certificate: 0.00178
+  eps_selection_seconds: 1.1906

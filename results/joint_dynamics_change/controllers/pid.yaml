@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0033
+  seconds: 0.003
   solver: pid_vrft
   objective: 1.7808464319094133
   fit_ts: 0.005
   timings:
-    resample: 0.00123
-    virtual_error: 0.0007
-    solve: 0.00137
+    resample: 0.00108
+    virtual_error: 0.00065
+    solve: 0.00131

@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0616
+  seconds: 0.0582
   solver: daqp/dual
   status: certified
   objective: 0.07990519649300291
   rounds: 6
   gram_condition: 4584573.282244771
   timings:
-    resample: 0.00109
-    virtual_error: 0.00083
-    gram: 0.0113
-    solve: 0.0271
-    cuts: 0.01931
-    certificate: 0.00199
-  eps_selection_seconds: 1.673
+    resample: 0.00106
+    virtual_error: 0.00074
+    gram: 0.01085
+    solve: 0.02572
+    cuts: 0.01794
+    certificate: 0.0019
+  eps_selection_seconds: 1.5889

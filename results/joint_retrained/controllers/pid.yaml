@@ -20,6 +20,6 @@ training:
   objective: 0.42854856433994787
   fit_ts: 0.005
   timings:
-    resample: 0.00123
-    virtual_error: 0.00072
-    solve: 0.0013
+    resample: 0.00121
+    virtual_error: 0.00074
+    solve: 0.00129

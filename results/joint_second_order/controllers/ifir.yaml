@@ -139,17 +139,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0619
+  seconds: 0.0558
   solver: daqp/dual
   status: certified
   objective: 1.3206193899324548
   rounds: 8
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.00104
-    virtual_error: 0.0009
-    gram: 0.01194
-    solve: 0.01834
-    cuts: 0.02757
-    certificate: 0.00211
-  eps_selection_seconds: 0.9964
+    resample: 0.00105
+    virtual_error: 0.00089
+    gram: 0.01138
+    solve: 0.01578
+    cuts: 0.02467
+    certificate: 0.00201
+  eps_selection_seconds: 0.9054

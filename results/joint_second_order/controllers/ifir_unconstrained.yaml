@@ -139,15 +139,15 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0189
+  seconds: 0.0179
   solver: cholesky
   status: unconstrained
   objective: 0.40699950955399067
   rounds: 1
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.00104
-    virtual_error: 0.0009
-    gram: 0.01194
-    solve: 0.0028
-    certificate: 0.00223
+    resample: 0.00105
+    virtual_error: 0.00089
+    gram: 0.01138
+    solve: 0.00269
+    certificate: 0.00194

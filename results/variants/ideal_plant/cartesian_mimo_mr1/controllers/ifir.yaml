@@ -374,17 +374,17 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.0059
+  seconds: 1.2869
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 29.41186099426987
   rounds: 2
   gram_condition: 47467.945172330335
   timings:
-    resample: 0.00206
-    virtual_error: 0.00241
-    gram: 0.03952
-    solve: 0.82028
-    cuts: 0.05111
-    certificate: 0.09052
-  eps_selection_seconds: 3.0946
+    resample: 0.00254
+    virtual_error: 0.00304
+    gram: 0.04917
+    solve: 1.06717
+    cuts: 0.052
+    certificate: 0.11299
+  eps_selection_seconds: 3.9105

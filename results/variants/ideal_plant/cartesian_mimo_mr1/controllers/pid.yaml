@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0082
+  seconds: 0.0095
   solver: pid_vrft
   objective: 13.006441886922499
   fit_ts: 0.005
   timings:
-    resample: 0.00214
-    virtual_error: 0.00202
-    solve: 0.00402
+    resample: 0.00254
+    virtual_error: 0.00255
+    solve: 0.00441

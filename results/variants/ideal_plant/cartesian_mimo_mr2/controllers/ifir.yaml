@@ -375,18 +375,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 0.8148
+  seconds: 1.012
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 12.865181233598172
   rounds: 2
   gram_condition: 8341158.88443542
   timings:
-    resample: 0.00221
-    virtual_error: 0.00217
-    gram: 0.04053
-    solve: 0.55925
-    cuts: 0.04364
-    certificate: 0.16702
+    resample: 0.00246
+    virtual_error: 0.00305
+    gram: 0.0456
+    solve: 0.69835
+    cuts: 0.06105
+    certificate: 0.20148
   objective_lower_bound: 12.863752806429659
-  eps_selection_seconds: 0.8245
+  eps_selection_seconds: 1.096

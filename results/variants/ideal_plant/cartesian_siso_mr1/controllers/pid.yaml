@@ -14,34 +14,34 @@ passivity:
   bound: 167.39612642007117
   grid: 0
 training:
-  seconds: 0.0085
+  seconds: 0.011
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.003
+    seconds: 0.0035
     solver: pid_vrft
     objective: 11.295383805305727
     fit_ts: 0.005
     timings:
-      resample: 0.00057
-      virtual_error: 0.00168
-      solve: 0.00072
+      resample: 0.0006
+      virtual_error: 0.00197
+      solve: 0.00093
   - samples: 11994
-    seconds: 0.0027
+    seconds: 0.0039
     solver: pid_vrft
     objective: 1.1903921924322352
     fit_ts: 0.005
     timings:
-      resample: 0.00049
-      virtual_error: 0.00149
-      solve: 0.00068
+      resample: 0.00074
+      virtual_error: 0.00223
+      solve: 0.00094
   - samples: 11994
-    seconds: 0.0028
+    seconds: 0.0036
     solver: pid_vrft
     objective: 3.6140796627734653
     fit_ts: 0.005
     timings:
-      resample: 0.00052
-      virtual_error: 0.00159
-      solve: 0.00071
+      resample: 0.00063
+      virtual_error: 0.00207
+      solve: 0.00085

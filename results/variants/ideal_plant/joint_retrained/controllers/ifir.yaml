@@ -138,7 +138,7 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0871
+  seconds: 0.0891
   solver: daqp/dual
   status: certified
   objective: 0.02865063507145256
@@ -146,9 +146,9 @@ training:
   gram_condition: 1123047.3136262887
   timings:
     resample: 0.00103
-    virtual_error: 0.0007
-    gram: 0.0111
-    solve: 0.0505
-    cuts: 0.02202
-    certificate: 0.00179
-  eps_selection_seconds: 1.3875
+    virtual_error: 0.00068
+    gram: 0.01112
+    solve: 0.05202
+    cuts: 0.02235
+    certificate: 0.00186
+  eps_selection_seconds: 1.3921

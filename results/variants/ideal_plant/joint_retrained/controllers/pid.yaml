@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0032
+  seconds: 0.003
   solver: pid_vrft
   objective: 0.08241648696785517
   fit_ts: 0.005
   timings:
-    resample: 0.00118
-    virtual_error: 0.00071
-    solve: 0.00128
+    resample: 0.00106
+    virtual_error: 0.00065
+    solve: 0.00126

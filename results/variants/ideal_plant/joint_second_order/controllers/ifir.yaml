@@ -139,17 +139,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.2203
+  seconds: 0.2106
   solver: daqp/dual
   status: certified
   objective: 0.13816072834090412
   rounds: 11
   gram_condition: 301624757.45324826
   timings:
-    resample: 0.00106
-    virtual_error: 0.00088
-    gram: 0.01169
-    solve: 0.05893
-    cuts: 0.04406
-    certificate: 0.10364
-  eps_selection_seconds: 0.6968
+    resample: 0.001
+    virtual_error: 0.00083
+    gram: 0.01064
+    solve: 0.05703
+    cuts: 0.0443
+    certificate: 0.09679
+  eps_selection_seconds: 0.5319

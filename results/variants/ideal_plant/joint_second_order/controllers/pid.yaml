@@ -21,6 +21,6 @@ training:
   objective: 0.23768643512565565
   fit_ts: 0.005
   timings:
-    resample: 0.00114
-    virtual_error: 0.0008
+    resample: 0.00113
+    virtual_error: 0.00084
     solve: 0.00134

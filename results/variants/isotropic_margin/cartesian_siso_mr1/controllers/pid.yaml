@@ -14,34 +14,34 @@ passivity:
   bound: 167.05488688574115
   grid: 0
 training:
-  seconds: 0.0098
+  seconds: 0.0079
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0031
+    seconds: 0.0025
     solver: pid_vrft
     objective: 11.575906571825387
     fit_ts: 0.005
     timings:
-      resample: 0.00056
-      virtual_error: 0.00181
-      solve: 0.00072
+      resample: 0.00044
+      virtual_error: 0.00137
+      solve: 0.00065
   - samples: 11994
-    seconds: 0.0033
+    seconds: 0.0028
     solver: pid_vrft
     objective: 1.212368105874596
     fit_ts: 0.005
     timings:
-      resample: 0.00059
-      virtual_error: 0.00196
-      solve: 0.00076
+      resample: 0.00053
+      virtual_error: 0.00161
+      solve: 0.00067
   - samples: 11994
-    seconds: 0.0034
+    seconds: 0.0026
     solver: pid_vrft
     objective: 3.784511659462118
     fit_ts: 0.005
     timings:
-      resample: 0.00056
-      virtual_error: 0.00203
-      solve: 0.00077
+      resample: 0.00046
+      virtual_error: 0.00145
+      solve: 0.00065

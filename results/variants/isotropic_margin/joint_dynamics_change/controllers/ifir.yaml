@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0643
+  seconds: 0.0514
   solver: daqp/dual
   status: certified
   objective: 0.7598604761218024
   rounds: 6
   gram_condition: 4595929.547308772
   timings:
-    resample: 0.00117
-    virtual_error: 0.00085
-    gram: 0.01186
-    solve: 0.02481
-    cuts: 0.02351
-    certificate: 0.00207
-  eps_selection_seconds: 1.4031
+    resample: 0.00098
+    virtual_error: 0.00064
+    gram: 0.01058
+    solve: 0.02018
+    cuts: 0.01723
+    certificate: 0.00175
+  eps_selection_seconds: 1.2786

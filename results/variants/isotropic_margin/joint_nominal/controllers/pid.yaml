@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0036
+  seconds: 0.0029
   solver: pid_vrft
   objective: 1.7808464319094133
   fit_ts: 0.005
   timings:
-    resample: 0.00128
-    virtual_error: 0.00094
-    solve: 0.00141
+    resample: 0.00106
+    virtual_error: 0.00063
+    solve: 0.00121

@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.061
+  seconds: 0.0562
   solver: daqp/dual
   status: certified
   objective: 0.07990519649300291
   rounds: 6
   gram_condition: 4584573.282244771
   timings:
-    resample: 0.00113
-    virtual_error: 0.0008
-    gram: 0.01207
-    solve: 0.02657
-    cuts: 0.01842
-    certificate: 0.00197
-  eps_selection_seconds: 1.7225
+    resample: 0.00104
+    virtual_error: 0.00078
+    gram: 0.01075
+    solve: 0.02469
+    cuts: 0.01716
+    certificate: 0.00179
+  eps_selection_seconds: 1.5582

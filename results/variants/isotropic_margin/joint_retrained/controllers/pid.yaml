@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0036
+  seconds: 0.0029
   solver: pid_vrft
   objective: 0.42854856433994787
   fit_ts: 0.005
   timings:
-    resample: 0.00134
-    virtual_error: 0.00081
-    solve: 0.0014
+    resample: 0.00105
+    virtual_error: 0.00063
+    solve: 0.00123

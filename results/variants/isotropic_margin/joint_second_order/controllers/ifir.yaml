@@ -139,17 +139,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0653
+  seconds: 0.0525
   solver: daqp/dual
   status: certified
   objective: 1.3206193899324548
   rounds: 8
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.0012
-    virtual_error: 0.00107
-    gram: 0.01302
-    solve: 0.0192
-    cuts: 0.02868
-    certificate: 0.00215
-  eps_selection_seconds: 1.0266
+    resample: 0.00101
+    virtual_error: 0.0008
+    gram: 0.01124
+    solve: 0.01432
+    cuts: 0.0233
+    certificate: 0.00182
+  eps_selection_seconds: 0.9183

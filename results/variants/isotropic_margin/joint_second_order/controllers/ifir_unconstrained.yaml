@@ -139,15 +139,15 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0202
+  seconds: 0.0192
   solver: cholesky
   status: unconstrained
   objective: 0.40699950955399067
   rounds: 1
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.0012
-    virtual_error: 0.00107
-    gram: 0.01302
-    solve: 0.00265
-    certificate: 0.00222
+    resample: 0.00101
+    virtual_error: 0.0008
+    gram: 0.01124
+    solve: 0.00365
+    certificate: 0.00246

@@ -374,16 +374,16 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 0.9838
+  seconds: 1.008
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 9.793692250942318
   rounds: 2
   gram_condition: 373819.42691105
   timings:
-    resample: 0.002
-    virtual_error: 0.0021
-    gram: 0.04262
-    solve: 0.80202
-    cuts: 0.03015
-    certificate: 0.10496
+    resample: 0.00197
+    virtual_error: 0.0022
+    gram: 0.04239
+    solve: 0.81168
+    cuts: 0.03454
+    certificate: 0.11519

@@ -375,17 +375,17 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 0.8418
+  seconds: 0.8682
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 9.72545285742434
   rounds: 2
   gram_condition: 10662286.2807301
   timings:
-    resample: 0.00203
-    virtual_error: 0.00224
-    gram: 0.03978
-    solve: 0.64932
-    cuts: 0.06668
-    certificate: 0.08176
+    resample: 0.00197
+    virtual_error: 0.00234
+    gram: 0.03715
+    solve: 0.67682
+    cuts: 0.07622
+    certificate: 0.07368
   objective_lower_bound: 9.723015000668397

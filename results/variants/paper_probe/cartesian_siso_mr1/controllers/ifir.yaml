@@ -512,40 +512,40 @@ passivity:
   bound: 84.98788578481589
   grid: 65536
 training:
-  seconds: 0.2963
+  seconds: 0.2899
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.0259
+    seconds: 0.0263
     solver: daqp/dual
     status: certified
     objective: 8.461137695701936
     rounds: 4
     gram_condition: 2473954.422004051
     timings:
-      resample: 0.00044
-      virtual_error: 0.00165
-      gram: 0.01558
-      solve: 0.00268
-      cuts: 0.00373
-      certificate: 0.00186
+      resample: 0.00045
+      virtual_error: 0.00161
+      gram: 0.01597
+      solve: 0.00264
+      cuts: 0.00375
+      certificate: 0.00184
   - samples: 9000
-    seconds: 0.1687
+    seconds: 0.1664
     solver: daqp/dual
     status: certified
     objective: 0.9484038425996388
     rounds: 8
     gram_condition: 3534890.461095592
     timings:
-      resample: 0.00046
-      virtual_error: 0.00156
-      gram: 0.01602
-      solve: 0.11515
-      cuts: 0.03356
+      resample: 0.00041
+      virtual_error: 0.00153
+      gram: 0.01579
+      solve: 0.11378
+      cuts: 0.03294
       certificate: 0.00192
   - samples: 9000
-    seconds: 0.1017
+    seconds: 0.0972
     solver: daqp/dual
     status: certified
     objective: 2.6769857555798047
@@ -553,8 +553,8 @@ training:
     gram_condition: 3591719.389769152
     timings:
       resample: 0.00042
-      virtual_error: 0.00164
-      gram: 0.0161
-      solve: 0.05928
-      cuts: 0.02236
-      certificate: 0.0019
+      virtual_error: 0.00154
+      gram: 0.01587
+      solve: 0.05672
+      cuts: 0.02088
+      certificate: 0.00173

@@ -138,16 +138,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0301
+  seconds: 0.0285
   solver: daqp/dual
   status: certified
   objective: 0.011667674798135458
   rounds: 5
   gram_condition: 4044766.4234847813
   timings:
-    resample: 0.00111
-    virtual_error: 0.00088
-    gram: 0.01218
-    solve: 0.00519
-    cuts: 0.00867
-    certificate: 0.00207
+    resample: 0.00105
+    virtual_error: 0.00073
+    gram: 0.01169
+    solve: 0.005
+    cuts: 0.0081
+    certificate: 0.00191

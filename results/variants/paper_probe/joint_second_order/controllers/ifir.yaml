@@ -139,16 +139,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.9917
+  seconds: 1.0038
   solver: daqp/dual
   status: certified
   objective: 1.9893380406916987
   rounds: 21
   gram_condition: 33009076.753369536
   timings:
-    resample: 0.00103
-    virtual_error: 0.00099
-    gram: 0.01152
-    solve: 0.54973
-    cuts: 0.0968
-    certificate: 0.33159
+    resample: 0.00107
+    virtual_error: 0.00089
+    gram: 0.01133
+    solve: 0.55375
+    cuts: 0.10153
+    certificate: 0.33528

@@ -139,15 +139,15 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0183
+  seconds: 0.0176
   solver: cholesky
   status: unconstrained
   objective: 0.6358210888402455
   rounds: 1
   gram_condition: 33009076.753369536
   timings:
-    resample: 0.00103
-    virtual_error: 0.00099
-    gram: 0.01152
-    solve: 0.00281
-    certificate: 0.00193
+    resample: 0.00107
+    virtual_error: 0.00089
+    gram: 0.01133
+    solve: 0.00238
+    certificate: 0.0019

@@ -21,6 +21,6 @@ training:
   objective: 3.064610058869726
   fit_ts: 0.005
   timings:
-    resample: 0.00111
-    virtual_error: 0.00087
-    solve: 0.00142
+    resample: 0.00113
+    virtual_error: 0.00093
+    solve: 0.00132

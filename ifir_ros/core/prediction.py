@@ -43,9 +43,10 @@ DIVERGENCE_FACTOR = 1e3
 # and reversals: it predicted 0.086 for both controllers where the simulation gave 0.110 / 0.105
 # (cartesian_siso_mr1), with it 0.11 / 0.11.
 FRICTION_SPEED = 0.2
-# The line estimate needs this many excitation periods of steady data in every segment: with fewer
-# (the Cartesian probe holds 1.3 per direction between its settle and taper), the transients of the
-# segment's start leak into the fitted lines. Elsewhere the ARX model stands alone.
+# The line correction needs this many excitation periods of steady data in every segment: with
+# fewer (the Cartesian probe holds 1.3 per direction between its settle and taper), the transients
+# of the segment's start leak into the fitted lines, and interpolated they put that error into the
+# loop (5 of the 16 Cartesian values within 30 %); the impedance fitted across them averages it.
 MIN_PERIODS = 2.0
 # The impedance model takes lines from one period of steady data per segment on: a sinusoid fit
 # needs the fundamental's whole period to tell the lines apart from the offset and the drift.

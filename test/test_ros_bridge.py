@@ -75,9 +75,12 @@ def test_reset_service_restores_the_pose_and_time_keeps_increasing(tmp_path):
         answer = recover.call_async(Trigger.Request())
         assert graph.spin_until(answer.done, 10)
         assert answer.result().message == 'no error'
+        # The bridge's latched '' reaches this subscriber when discovery matches it, which on a
+        # loaded machine can come after the calls above: wait for it, not for luck.
+        assert graph.spin_until(lambda: errors, 10)
     finally:
         graph.close()
-    assert errors and errors[-1] == ''
+    assert errors[-1] == ''
     after = rec.last_tick()
     assert after == 25  # the next period boundary after tick 20: published time never goes back
     fresh = initial_state(Fr3Sim(payload='none', pose='joint_space'))

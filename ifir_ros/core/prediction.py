@@ -67,7 +67,7 @@ class ArxPlant:
     """y(t) = A [y(t-1); ...] + B [x(t-1); ...] + F tanh(y(t-1) / v), x = D * u; nc channels, period ts.
 
     F tanh(y / v) is Coulomb friction smoothed over the speed v, seen through the plant's input gain
-    (None: none); D is the line correction (None: x = u).
+    (None: none); D is the line correction, or the impedance model's delay (None: x = u).
     """
 
     A: np.ndarray

@@ -20,9 +20,9 @@ import numpy as np
 
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.excitation import flat_velocity_weights, harmonic_lines, schroeder_phases
+from ifir_ros.core.pose_task import TASK_GAIN_DEFAULTS, TaskGains, pose_task_torque
 from ifir_ros.core.validation import broadcast_vector, positive
-from ifir_ros.runtime.controller import (TASK_GAIN_DEFAULTS, TaskGains, load_kinematics,
-                                         pose_task_torque)
+from ifir_ros.runtime.controller import load_kinematics
 
 __all__ = ['ProbeConfig', 'ProbeRuntime', 'icosahedron_axes', 'multisine_shape']
 

@@ -41,6 +41,21 @@ def test_probe_1d_accepted(tmp_path):
     assert d.u.shape == (10, 1) and d.segments is None and d.meta == {}
 
 
+def test_probe_joint_record_round_trip(tmp_path):
+    rng = np.random.default_rng(4)
+    q, dq, tau = (rng.normal(size=(100, 7)) for _ in range(3))
+    d = ProbeData(rng.normal(size=(100, 3)), rng.normal(size=(100, 3)), 0.001, q=q, dq=dq, tau_cmd=tau)
+    save_probe_data(tmp_path / 'p.npz', d)
+    back = load_probe_data(tmp_path / 'p.npz')
+    assert back.has_joint_record
+    for key, value in (('q', q), ('dq', dq), ('tau_cmd', tau)):
+        np.testing.assert_array_equal(getattr(back, key), value)
+    save_probe_data(tmp_path / 'bare.npz', _probe())
+    with np.load(tmp_path / 'bare.npz') as z:                # without one, no keys for it
+        assert not {'q', 'dq', 'tau_cmd'} & set(z.files)
+    assert not load_probe_data(tmp_path / 'bare.npz').has_joint_record
+
+
 def _write(path, **arrays):
     base = dict(u=np.ones((10, 2)), y=np.zeros((10, 2)), ts=np.float64(0.001))
     base.update(arrays)
@@ -59,8 +74,14 @@ def _write(path, **arrays):
     (dict(segments=np.array([0, 10])), 'segments'),
     (dict(segments=np.array([0.0, 5.0])), 'segments'),
     (dict(meta=np.array('{not json')), 'meta'),
+    (dict(q=np.zeros((10, 7)), dq=np.zeros((10, 7))), 'tau_cmd'),
+    (dict(dq=np.zeros((10, 7))), 'q'),
+    (dict(q=np.zeros((10, 7)), dq=np.zeros((10, 6)), tau_cmd=np.zeros((10, 7))), 'dq'),
+    (dict(q=np.zeros((9, 7)), dq=np.zeros((9, 7)), tau_cmd=np.zeros((9, 7))), 'q'),
+    (dict(q=np.zeros((10, 7)), dq=np.zeros((10, 7)), tau_cmd=np.full((10, 7), 'a')), 'tau_cmd'),
 ], ids=['no_u', 'no_ts', 'len', 'nc', 'ndim', 'ts0', 'ts_nan', 'seg_order', 'seg_range',
-        'seg_float', 'meta'])
+        'seg_float', 'meta', 'joints_no_tau', 'joints_no_q', 'joints_width', 'joints_len',
+        'joints_text'])
 def test_probe_validation(tmp_path, arrays, field):
     p = tmp_path / 'bad.npz'
     _write(p, **arrays)
@@ -78,6 +99,13 @@ def test_probe_first_nonfinite_index(tmp_path):
     with pytest.raises(InputError) as exc:
         load_probe_data(p)
     assert exc.value.field == 'y[1234, 0]'
+    dq = np.zeros((2000, 7))
+    dq[77, 3] = np.inf
+    _write(p, u=np.ones((2000, 2)), y=np.zeros((2000, 2)), q=np.zeros((2000, 7)), dq=dq,
+           tau_cmd=np.zeros((2000, 7)))
+    with pytest.raises(InputError) as exc:
+        load_probe_data(p)
+    assert exc.value.field == 'dq[77, 3]'
 
 
 def test_probe_truncated_and_missing(tmp_path):

@@ -82,6 +82,7 @@ def test_joint_probe_records_pd_output_and_velocity():
     data = probe.to_probe_data()
     assert data.u.shape == (4000, 1) and data.ts == 0.001
     assert json.loads(json.dumps(data.meta))['joints'] == ['fr3_joint7']
+    assert not data.has_joint_record          # a joint record's u and y are the joint's own
 
 
 def test_cartesian_probe_stays_in_sphere_and_records_force():
@@ -108,6 +109,15 @@ def test_cartesian_probe_stays_in_sphere_and_records_force():
     F = cfg.cartesian_kp * (p_c + off - kin.flange_position(probe.q[k])) + cfg.cartesian_kd * (doff - v)
     np.testing.assert_allclose(probe.u[k], F, atol=1e-9)
     np.testing.assert_allclose(probe.y[k], v, atol=1e-12)
+    # The joint record: the state it measured and the torque it commanded on it. The double reports
+    # the command it applied as its measured torque one tick later, so the two are one tick apart
+    # within a segment (the settle before the next one is not recorded).
+    data = probe.to_probe_data()
+    np.testing.assert_array_equal(data.q, probe.q)
+    np.testing.assert_array_equal(data.dq, probe.dq)
+    inside = ~np.isin(np.arange(1, probe.n), probe.segments)
+    np.testing.assert_array_equal(data.tau_cmd[:-1][inside], probe.tau[1:][inside])
+    assert np.abs(data.tau_cmd).max() > 0.1
 
 
 def test_multisine_is_exactly_periodic_on_the_sample_grid():

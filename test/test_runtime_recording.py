@@ -45,6 +45,30 @@ def test_killed_recording_stays_readable_and_round_trip(tmp_path):
     np.testing.assert_array_equal(load_probe_data(tmp_path / 'bag' / 'probe.npz').y, y)
 
 
+def test_cartesian_record_carries_its_joint_record_in_bag_and_npz(tmp_path):
+    t, u, y, q, dq, tau = samples(1500)
+    command = tau + 1.0
+    for space in ('cartesian', 'joint'):
+        rec = ProbeRecorder(tmp_path / space)
+        rec.set_meta({'space': space})
+        for k in range(1500):
+            rec.add(t[k], u[k], y[k], q[k], dq[k], tau[k], command=command[k])
+        rec.close()
+        for data in (read_probe_bag(tmp_path / space), load_probe_data(tmp_path / space / 'probe.npz')):
+            assert data.has_joint_record == (space == 'cartesian')
+            if space == 'cartesian':
+                np.testing.assert_array_equal(data.q, q)
+                np.testing.assert_array_equal(data.dq, dq)
+                np.testing.assert_array_equal(data.tau_cmd, command)   # the command, not the measured tau
+    rec = ProbeRecorder(tmp_path / 'uncommanded')             # samples without their command
+    rec.set_meta({'space': 'cartesian'})
+    for k in range(1500):
+        rec.add(t[k], u[k], y[k], q[k], dq[k], tau[k], command=command[k] if k < 700 else None)
+    rec.close()
+    assert not read_probe_bag(tmp_path / 'uncommanded').has_joint_record
+    assert not load_probe_data(tmp_path / 'uncommanded' / 'probe.npz').has_joint_record
+
+
 def test_bag_names_qos_and_real_times_read_back_by_rosbags(tmp_path):
     import time
     from rosbags.interfaces import QosDurability, QosReliability

@@ -27,6 +27,11 @@ class ProbeData:
         Start index of each separate experiment.
     meta : dict
         Free-form metadata (stored as JSON).
+    q, dq, tau_cmd : (N, nj) ndarray or None
+        The arm's joint record at the same instants, all three or none: the joint positions [rad]
+        and velocities [rad/s] the probe measured and the joint torques it commanded, without
+        gravity [Nm]. A Cartesian record's u and y pass through the arm; the prediction's arm model
+        (``core/arm_model.py``) is identified from these.
     """
 
     u: np.ndarray
@@ -34,12 +39,22 @@ class ProbeData:
     ts: float
     segments: Optional[np.ndarray] = None
     meta: dict = field(default_factory=dict)
+    q: Optional[np.ndarray] = None
+    dq: Optional[np.ndarray] = None
+    tau_cmd: Optional[np.ndarray] = None
 
     def __post_init__(self):
         self.u, self.y, self.ts, self.segments = _validate_probe(
             self.u, self.y, self.ts, self.segments)
         if not isinstance(self.meta, dict):
             raise InputError('meta', 'expected a dict')
+        self.q, self.dq, self.tau_cmd = _validate_joint_record(
+            {'q': self.q, 'dq': self.dq, 'tau_cmd': self.tau_cmd}, self.u.shape[0])
+
+    @property
+    def has_joint_record(self):
+        """bool: whether q, dq and tau_cmd are present."""
+        return self.q is not None
 
     @property
     def n(self):
@@ -89,6 +104,24 @@ def _kind_text(dtype):
         return 'structured'
     return {'c': 'complex', 'M': 'datetime', 'm': 'timedelta', 'U': 'text', 'S': 'bytes',
             'O': 'objects', 'b': 'boolean', 'V': 'raw bytes'}.get(dtype.kind, dtype.kind)
+
+
+def _validate_joint_record(arrays, n):
+    """q, dq, tau_cmd validated as (n, nj) arrays of one nj, or three Nones."""
+    given = [name for name, value in arrays.items() if value is not None]
+    if not given:
+        return None, None, None
+    missing = [name for name in arrays if name not in given]
+    if missing:
+        raise InputError(missing[0], f'missing: the joint record holds q, dq and tau_cmd together '
+                                     f'(given: {", ".join(given)})')
+    out = [_probe_signal(name, value) for name, value in arrays.items()]
+    for name, arr in zip(arrays, out):
+        if arr.shape != out[0].shape:
+            raise InputError(name, f'shape {arr.shape} differs from q {out[0].shape}')
+        if arr.shape[0] != n:
+            raise InputError(name, f'length {arr.shape[0]} differs from u length {n}')
+    return tuple(out)
 
 
 def _validate_probe(u, y, ts, segments):

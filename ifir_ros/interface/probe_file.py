@@ -23,6 +23,8 @@ def save_probe_data(path, data):
               'meta': np.array(json.dumps(data.meta))}
     if data.segments is not None:
         arrays['segments'] = np.asarray(data.segments, dtype=np.int64)
+    if data.has_joint_record:
+        arrays.update(q=data.q, dq=data.dq, tau_cmd=data.tau_cmd)
     atomic_write(path, lambda f: np.savez(f, **arrays))
 
 
@@ -37,7 +39,8 @@ def load_probe_data(path):
     ------
     InputError
         ``data`` for a missing, truncated or corrupt file; ``u``/``y``/``ts`` for a missing key;
-        ``y[i, j]`` for the first non-finite value; ``segments``, ``meta`` likewise.
+        ``y[i, j]`` for the first non-finite value; ``segments``, ``meta``, ``q``, ``dq`` and
+        ``tau_cmd`` likewise (the last three all present or all absent).
     """
     _check_members(path)
     try:
@@ -55,7 +58,8 @@ def load_probe_data(path):
         meta = _parse_meta(content['meta'])
         if not isinstance(meta, dict):
             raise InputError('meta', 'JSON is not an object')
-    return ProbeData(content['u'], content['y'], content['ts'], content.get('segments'), meta)
+    return ProbeData(content['u'], content['y'], content['ts'], content.get('segments'), meta,
+                     q=content.get('q'), dq=content.get('dq'), tau_cmd=content.get('tau_cmd'))
 
 
 def _one_line(exc):

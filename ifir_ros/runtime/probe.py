@@ -278,6 +278,7 @@ class ProbeRuntime:
         self.q = np.zeros((self.total, 7))
         self.dq = np.zeros((self.total, 7))
         self.tau = np.zeros((self.total, 7))
+        self.tau_cmd = np.zeros((self.total, 7))
         self.t = np.zeros(self.total)
 
     def _unit_profiles(self):
@@ -357,7 +358,8 @@ class ProbeRuntime:
         q, dq : (7,) array_like
             Measured joint state [rad], [rad/s].
         tau_measured : (7,) array_like, optional
-            Measured joint torque [Nm], recorded (the command is recorded when absent).
+            Measured joint torque [Nm], recorded as ``tau`` (the command is recorded when absent).
+            The command itself is recorded as ``tau_cmd``.
         """
         q = np.asarray(q, dtype=float).reshape(7)
         dq = np.asarray(dq, dtype=float).reshape(7)
@@ -374,7 +376,7 @@ class ProbeRuntime:
             tau, u, y = self._cartesian_law(q, dq, off, doff)
         tau = np.clip(tau, -np.asarray(self.kin.TAU_MAX), np.asarray(self.kin.TAU_MAX))
         if seg is not None and k_seg >= 0 and not self.done:
-            self._record(t, q, dq, tau if tau_measured is None else tau_measured, u, y)
+            self._record(t, q, dq, tau if tau_measured is None else tau_measured, tau, u, y)
         self.k += 1
         return tau
 
@@ -397,9 +399,10 @@ class ProbeRuntime:
         tau = J[:3].T @ F + pose_task_torque(J, T[:3, :3], dq, q, self.R_c, self.q_c, gains)
         return tau, F, v
 
-    def _record(self, t, q, dq, tau, u, y):
+    def _record(self, t, q, dq, tau, tau_cmd, u, y):
         n = self.n
         self.t[n], self.q[n], self.dq[n], self.tau[n], self.u[n], self.y[n] = t, q, dq, tau, u, y
+        self.tau_cmd[n] = tau_cmd
         self.n += 1
 
     # ----------------------------------------------------------------- output
@@ -428,12 +431,19 @@ class ProbeRuntime:
         }
 
     def to_probe_data(self):
-        """The recorded samples as ``ifir_ros.core.probe_data.ProbeData`` (ts = 0.001 s)."""
+        """The recorded samples as ``ifir_ros.core.probe_data.ProbeData`` (ts = 0.001 s).
+
+        A Cartesian record carries its joint record (q, dq, tau_cmd), the arm its force went
+        through; a joint record's u and y are the joints' own already.
+        """
         from ifir_ros.core.probe_data import ProbeData
         n = self.n
         segments = self.segments[self.segments < max(n, 1)]
+        joints = {}
+        if self.config.space == 'cartesian':
+            joints = {'q': self.q[:n].copy(), 'dq': self.dq[:n].copy(), 'tau_cmd': self.tau_cmd[:n].copy()}
         return ProbeData(u=self.u[:n].copy(), y=self.y[:n].copy(), ts=TS_PROBE,
-                         segments=segments.astype(np.int64), meta=self.meta())
+                         segments=segments.astype(np.int64), meta=self.meta(), **joints)
 
     def meta_json(self):
         """`meta` as the JSON string of the .npz."""

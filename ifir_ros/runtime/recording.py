@@ -97,6 +97,8 @@ class ProbeRecorder:
         self._topic_meta = None
         self._counts = {topic: 0 for topic in TOPICS.values()}
         self._u, self._y = [], []
+        # (q, dq, command) per flushed sample while every one had its command: the .npz's joint record
+        self._joints = []
         self._segments = []
         self.meta = {}
         self.closed = False
@@ -146,9 +148,13 @@ class ProbeRecorder:
             return
         name = f'{self.path.name}_{len(self._files)}.mcap'
         self._write_chunk(name)
-        for _, u, y, *_rest in self._chunk:
+        for _, u, y, q, dq, _tau, command in self._chunk:
             self._u.append(u)
             self._y.append(y)
+            if command is None:
+                self._joints = None      # a sample without its command: no joint record
+            elif self._joints is not None:
+                self._joints.append((q, dq, command))
         self._chunk = []
         self._chunk_t0 = None
         self._write_metadata()
@@ -230,8 +236,11 @@ class ProbeRecorder:
         from ifir_ros.interface.probe_file import save_probe_data
         u, y = np.vstack(self._u), np.vstack(self._y)
         segments = np.array([s for s in (self._segments or [0]) if s < len(u)], dtype=np.int64)
+        joints = {}
+        if self._joints and self.meta.get('space') == 'cartesian':
+            joints = dict(zip(('q', 'dq', 'tau_cmd'), (np.vstack(x) for x in zip(*self._joints))))
         save_probe_data(self.npz_path, ProbeData(u=u, y=y, ts=self.ts, segments=segments,
-                                                 meta=self.meta))
+                                                 meta=self.meta, **joints))
 
     def close(self, meta=None, segments=None):
         """Flush the last chunk. ``meta`` / ``segments`` (start indices) replace the running ones."""
@@ -274,8 +283,14 @@ def read_probe_bag(path):
     meta = json.loads(custom.get('ifir_meta', '{}'))
     segments = np.array(json.loads(custom.get('ifir_segments', '[0]')), dtype=np.int64)
     ts = float(custom['ifir_ts']) if 'ifir_ts' in custom else _period(data['stamps'])
+    joints = {}
+    states, commands = data[TOPICS['joint_states']], data[TOPICS['commands']]
+    # As the .npz: a Cartesian record carries its joint record when every sample has its command.
+    if meta.get('space') == 'cartesian' and len(states) == len(commands) == len(u):
+        joints = {'q': np.vstack([s[0] for s in states]), 'dq': np.vstack([s[1] for s in states]),
+                  'tau_cmd': np.vstack(commands)}
     return ProbeData(u=np.vstack(u), y=np.vstack(y), ts=ts,
-                     segments=segments[segments < len(u)], meta=meta)
+                     segments=segments[segments < len(u)], meta=meta, **joints)
 
 
 def _custom_data(path):
@@ -289,13 +304,19 @@ def _read_topics(reader, store):
     for name in (TOPICS['u'], TOPICS['y']):
         if name not in topics and _LEGACY[name] not in topics:
             raise InputError(_field(name), f'topic missing from the bag (found {sorted(topics)})')
-    out = {TOPICS['u']: [], TOPICS['y']: [], 'stamps': []}
+    out = {TOPICS['u']: [], TOPICS['y']: [], TOPICS['joint_states']: [], TOPICS['commands']: [],
+           'stamps': []}
     wanted = {TOPICS['u']: TOPICS['u'], TOPICS['y']: TOPICS['y'],
-              _LEGACY[TOPICS['u']]: TOPICS['u'], _LEGACY[TOPICS['y']]: TOPICS['y']}
+              _LEGACY[TOPICS['u']]: TOPICS['u'], _LEGACY[TOPICS['y']]: TOPICS['y'],
+              TOPICS['joint_states']: TOPICS['joint_states'], TOPICS['commands']: TOPICS['commands']}
     conns = [c for c in reader.connections if c.topic in wanted]
     for conn, stamp, raw in reader.messages(connections=conns):
         name = wanted[conn.topic]
-        out[name].append(np.asarray(store.deserialize_cdr(raw, conn.msgtype).data, float))
+        msg = store.deserialize_cdr(raw, conn.msgtype)
+        if name == TOPICS['joint_states']:
+            out[name].append((np.asarray(msg.position, float), np.asarray(msg.velocity, float)))
+            continue
+        out[name].append(np.asarray(msg.data, float))
         if name == TOPICS['u']:
             out['stamps'].append(stamp)
     for name in (TOPICS['u'], TOPICS['y']):

@@ -31,5 +31,10 @@ def test_the_prediction_says_when_the_evaluation_is_not_on_the_probed_load():
     assert 'cannot foresee the change' in caveat
     offset = changed_load_caveat(load_setup('cartesian_mimo_offset'))
     assert 'pose `cartesian_train`' in offset and 'pose `cartesian_offset`' in offset
+    assert 'cannot foresee the change' in offset
+    # The arm model runs from the evaluation's pose: a pose change it models, a load change not.
+    arm_offset = changed_load_caveat(load_setup('cartesian_mimo_offset'), arm=True)
+    assert 'runs from the evaluation\'s pose' in arm_offset and 'cannot foresee' not in arm_offset
+    assert 'cannot foresee the change' in changed_load_caveat(load_setup('joint_dynamics_change'), arm=True)
     assert changed_load_caveat(load_setup('joint_nominal')) == ''
     assert changed_load_caveat(load_setup('joint_retrained')) == ''

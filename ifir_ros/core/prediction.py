@@ -23,6 +23,9 @@ Each trained controller then runs against the model at the probe's 1 kHz with th
 the iFIR at its own period on the mean of the samples since its last tick, its command held; the
 PID every tick (its gains are rate-free). The NRMSE is taken against y* = M_r(r) as the evaluation
 does.
+
+These are models of the channels u -> y alone. A Cartesian record that carries its joint record is
+predicted on the arm itself (``core/arm_model.py``), whose joints stick and break away.
 """
 from dataclasses import dataclass, replace
 

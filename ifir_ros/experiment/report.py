@@ -32,7 +32,8 @@ def results_json(outcome):
            'passivity': {n: {'certified': bool(s.passivity.get('certified')),
                              'min_eig_F': s.passivity.get('min_eig_F'), 'bound': s.passivity.get('bound')}
                          for n, s in outcome.specs.items()},
-           'bode': bode_table(outcome), 'wall_seconds': {k: round(v, 2) for k, v in outcome.wall.items()}}
+           'bode': bode_table(outcome), 'wall_seconds': {k: round(v, 2) for k, v in outcome.wall.items()},
+           'prediction_model': outcome.training.get('prediction_model')}
     return res
 
 
@@ -168,15 +169,26 @@ def plant_line(setup):
     return f'Simulated plant: `{v["plant"]}` ({origin[v["plant"]]}): ' + '; '.join(effects) + '.'
 
 
+CHANNEL_MODEL_TEXT = (
+    'A plant model of the probe record (`core/prediction.py`): a first-order ARX model corrected to '
+    'the frequency response at the probe\'s lines where each segment holds two periods in steady '
+    'state, a rigid impedance (M s + D) e^{sT} fitted to the lines where it holds one, the ARX model '
+    'with a Coulomb term where it holds less. It runs in closed loop at 1 kHz with each trained '
+    'controller at its own rate on the same references.')
+ARM_MODEL_TEXT = (
+    'An arm model of the probe\'s joint record (`core/arm_model.py`): the joint-space mass matrix at '
+    'the probe\'s pose, each joint\'s viscous and Coulomb friction and the torque path\'s delay, '
+    'identified by least squares on the filtered inverse dynamics. It runs at 1 kHz under each '
+    'trained controller at its own rate with the controller node\'s Cartesian law (J_v^T u plus the '
+    'pose task), the friction set-valued so that a joint sticks until its torque breaks away, from '
+    'the evaluation\'s start pose, on the same references.')
+
+
 def prediction_lines(res, setup):
     """The NRMSE the trainer predicted from the probe data beside what the simulation measured."""
+    arm = res.get('prediction_model') == 'arm'
     lines = ['## Predicted before the evaluation (from the probe data alone)', '',
-             'A plant model of the probe record (`core/prediction.py`): a first-order ARX model '
-             'corrected to the frequency response at the probe\'s lines where each segment holds two '
-             'periods in steady state, a rigid impedance (M s + D) e^{sT} fitted to the lines where it '
-             'holds one, the ARX model with a Coulomb term where it holds less. It runs in closed loop '
-             'at 1 kHz with each trained controller at its own rate on the same references.'
-             + changed_load_caveat(setup), '',
+             (ARM_MODEL_TEXT if arm else CHANNEL_MODEL_TEXT) + changed_load_caveat(setup, arm), '',
              '| profile | PID predicted | PID measured | iFIR predicted | iFIR measured | '
              'iFIR unconstrained predicted | measured |', '|' + '---|' * 7]
     warnings = []
@@ -196,13 +208,22 @@ def prediction_lines(res, setup):
     return lines + ([''] + warnings if warnings else [])
 
 
-def changed_load_caveat(setup):
-    """A sentence when the evaluation's load or pose is not the probed one, else ''."""
+def changed_load_caveat(setup, arm=False):
+    """A sentence when the evaluation's load or pose is not the probed one, else ''.
+
+    The arm model runs from the evaluation's pose, so a new pose with the probed load changes its
+    kinematics but keeps the probed pose's mass matrix; any other change it cannot foresee.
+    """
     train, evaluated = setup.phase('train'), setup.phase('eval')
     if train == evaluated:
         return ''
-    return (f' The probe ran with {_phase_text(train)} and the evaluation with {_phase_text(evaluated)}: '
-            'the prediction is that of the probed plant, so it cannot foresee the change.')
+    head = f' The probe ran with {_phase_text(train)} and the evaluation with {_phase_text(evaluated)}: '
+    same_load = all(train[k] == evaluated[k] for k in ('payload', 'strip_length'))
+    if arm and same_load:
+        return head + ('the arm model runs from the evaluation\'s pose, with the mass matrix and '
+                       'friction of the probed one.')
+    return head + 'the prediction is that of the probed plant, so it cannot foresee the change.'
+
 
 
 def _phase_text(phase):

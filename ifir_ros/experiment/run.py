@@ -17,7 +17,7 @@ from ifir_ros.core.controller_spec import ControllerSpec
 from ifir_ros.core.probe_data import ProbeData
 from ifir_ros.interface.probe_file import save_probe_data
 from ..core.metrics import dft_gain_phase, improvement_pct, nrmse
-from ..core import prediction
+from ..core import arm_model, prediction
 from ifir_ros.interface.params import ROS_BUILTIN, flatten, node_section
 from ..core.reference import ReferenceModel
 from ifir_ros.interface.schemas import trainer_config
@@ -305,7 +305,7 @@ def prepare_controllers(setup, out_dir, say=print, cache=None):
             cache[key] = (data, specs, training, plant)
     wall['probe_and_train'] = time.perf_counter() - t0
     t1 = time.perf_counter()
-    training['predicted'] = predict(setup, data, specs, plant)
+    training['predicted'], training['prediction_model'] = predict(setup, data, specs, plant)
     wall['predict'] = time.perf_counter() - t1
     for profile, values in training['predicted'].items():
         say(f'predicted {profile}: ' + '  '.join(f'{n}: ' + ('unstable' if v is None else f'nrmse {v:.3f}')
@@ -319,18 +319,46 @@ def prepare_controllers(setup, out_dir, say=print, cache=None):
 def predict(setup, data, specs, plant=None):
     """Predicted NRMSE per non-Bode profile and controller, from the probe data alone.
 
-    The plant model (``plant``, or fitted here to ``data``) is at the record's own period (1 kHz),
-    so the references are the evaluation's own profiles sampled there, and each controller runs
-    with the runtime's timing.
+    A Cartesian record with its joint record is predicted on its arm model (``core/arm_model.py``),
+    run from the evaluation's start pose with the controller's pose task; any other record on the
+    channel model (``plant``, or fitted here to ``data``: ``core/prediction.py``). Both models are at
+    the record's own period (1 kHz), so the references are the evaluation's own profiles sampled
+    there, and each controller runs with the runtime's timing.
+
+    Returns
+    -------
+    (dict profile -> {name: NRMSE or None}, model) : model is 'arm' or 'channels'.
     """
-    if plant is None:
+    arm = prediction_arm(setup, data)
+    if arm is None and plant is None:
         plant = prediction.line_corrected_plant(data)
-    ts = plant.ts
+    ts = data.ts
     references = {}
     for profile, _, duration, reference in profile_tests(setup):
         if profile != 'bode':
             references[profile] = reference(np.arange(int(round(duration / ts)) + 1) * ts)
-    return prediction.predict_nrmse(plant, specs, references, setup.model)
+    if arm is None:
+        return prediction.predict_nrmse(plant, specs, references, setup.model), 'channels'
+    model, q0, gains = arm
+    out = {}
+    for profile, r in references.items():
+        target = setup.model.simulate(r, ts)
+        out[profile] = {}
+        for name, spec in specs.items():
+            y = arm_model.simulate_cartesian_loop(model, spec, r, q0, gains)
+            out[profile][name] = None if y is None else float(nrmse(y, target))
+    return out, 'arm'
+
+
+def prediction_arm(setup, data):
+    """(ArmModel, evaluation start pose, the controller's pose-task gains), or None when the
+    experiment is not Cartesian or the record has no joint record."""
+    if setup.exp['space'] != 'cartesian' or not data.has_joint_record:
+        return None
+    from sim_bridge.state import named_poses
+    model = arm_model.identify_arm(data)
+    q0 = named_poses()[setup.exp['eval.pose']]
+    return model, q0, controller_config(dict(setup.controller)).task_gains
 
 
 def _ifir_predicted_to_lose(values):

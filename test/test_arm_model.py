@@ -1,0 +1,230 @@
+"""The prediction's arm model: identified against arms simulated by independent means, its friction
+step against the Coulomb law, its Cartesian loop against the flange's mass, and on the simulated FR3
+against MuJoCo's mass matrix."""
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from ifir_ros.core import kinematics, prediction
+from ifir_ros.core.arm_model import ArmModel, identify_arm, simulate_cartesian_loop, step_arm
+from ifir_ros.core.controller_spec import ControllerSpec
+from ifir_ros.core.errors import InputError
+from ifir_ros.core.pose_task import TaskGains
+from ifir_ros.core.probe_data import ProbeData
+from ifir_ros.interface.schemas import controller_config
+
+TS = 0.001
+Q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, np.pi / 4])
+NO_TASK = TaskGains(np.zeros(3), np.zeros(3), np.zeros(7), np.zeros(7))
+
+
+def _coupled_mass(seed=0):
+    B = np.random.default_rng(seed).normal(size=(7, 7))
+    return B @ B.T / 7 + 0.3 * np.eye(7)
+
+
+def _targets(n, seed=1):
+    """A multisine joint target per joint, 1-60 rad/s, as the probe's PD tracks."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * TS
+    w = np.geomspace(1.0, 60.0, 12)
+    phase = rng.uniform(0, 2 * np.pi, (12, 7))
+    return np.stack([np.sum(0.05 * np.sin(np.outer(t, w) + phase[:, j]) / np.sqrt(w), axis=1)
+                     for j in range(7)], axis=1)
+
+
+def _record(step, n, delay, seed=2):
+    """A PD-probed joint record of the arm whose one-period map is ``step(dq, tau) -> dq+``."""
+    target = _targets(n)
+    q, dq = np.zeros(7), np.zeros(7)
+    Q, DQ, TAU = (np.zeros((n, 7)) for _ in range(3))
+    pending = np.zeros((delay + 1, 7))
+    for k in range(n):
+        Q[k], DQ[k] = q, dq
+        TAU[k] = 40.0 * (target[k] - q) - 4.0 * dq
+        pending[k % (delay + 1)] = TAU[k]
+        dq = step(dq, pending[(k + 1) % (delay + 1)])
+        q = q + TS * dq
+    noisy = DQ + np.random.default_rng(seed).normal(scale=5e-4, size=DQ.shape)
+    return ProbeData(u=np.zeros((n, 3)), y=np.zeros((n, 3)), ts=TS, segments=np.array([0, n // 2]),
+                     q=Q, dq=noisy, tau_cmd=TAU)
+
+
+def test_identification_recovers_a_coupled_arm_and_its_delay():
+    """Without friction the arm is linear: exact under the zero-order hold by the matrix exponential."""
+    M, D = _coupled_mass(), np.linspace(0.2, 1.0, 7)
+    generator = np.zeros((14, 14))
+    generator[:7, :7] = -np.linalg.solve(M, np.diag(D))
+    generator[:7, 7:] = np.linalg.inv(M)
+    held = expm(generator * TS)
+    A, B = held[:7, :7], held[:7, 7:]
+    model = identify_arm(_record(lambda dq, tau: A @ dq + B @ tau, 20000, delay=3))
+    assert model.delay == 3
+    assert np.abs(model.M - M).max() < 0.02 * np.abs(M).max()
+    np.testing.assert_allclose(model.damping, D, atol=0.15)
+    assert model.friction.max() < 0.05
+
+
+@pytest.mark.parametrize('scale', [0.5, 1.0])
+def test_identification_recovers_each_joints_coulomb_friction(scale):
+    """Decoupled joints with set-valued friction, stepped by the closed form of one joint."""
+    m, d, fc = np.linspace(0.1, 1.5, 7), np.full(7, 0.3), scale * np.linspace(0.2, 1.2, 7)
+
+    def one_joint_each(dq, tau):
+        free = (m * dq + TS * tau) / (m + TS * d)
+        bound = TS * fc / (m + TS * d)
+        return np.where(np.abs(free) <= bound, 0.0, free - np.sign(free) * bound)
+
+    model = identify_arm(_record(one_joint_each, 20000, delay=2))
+    np.testing.assert_allclose(np.diag(model.M), m, rtol=0.03)
+    np.testing.assert_allclose(model.friction, fc, rtol=0.05)
+    # While a joint sticks its friction is whatever holds it, not F_c sign(dq) of a noisy dq, and
+    # the residual over the delays is flat: with the heavier friction the delay comes out one tick
+    # late (measured: 3 for 2, and 1 for 0).
+    assert model.delay == 2 if scale < 1 else model.delay in (2, 3)
+
+
+def test_a_record_without_joints_has_no_arm_model():
+    data = ProbeData(u=np.ones((100, 3)), y=np.zeros((100, 3)), ts=TS)
+    assert identify_arm(data) is None
+    few = ProbeData(u=np.ones((100, 1)), y=np.zeros((100, 1)), ts=TS, q=np.zeros((100, 6)),
+                    dq=np.zeros((100, 6)), tau_cmd=np.zeros((100, 6)))
+    with pytest.raises(InputError) as exc:
+        identify_arm(few)
+    assert exc.value.field == 'dq'
+
+
+def test_step_equals_the_closed_form_of_decoupled_joints():
+    rng = np.random.default_rng(5)
+    m, d, fc = rng.uniform(0.1, 2, 7), rng.uniform(0, 1, 7), rng.uniform(0.2, 1, 7)
+    model = ArmModel(M=np.diag(m), damping=d, friction=fc, delay=0, ts=TS)
+    stuck = slid = 0
+    for _ in range(200):
+        dq = rng.normal(scale=0.01, size=7) * rng.integers(0, 2, 7)       # some joints at rest
+        tau = rng.normal(scale=1.0, size=7)
+        free = (m * dq + TS * tau) / (m + TS * d)
+        bound = TS * fc / (m + TS * d)
+        expected = np.where(np.abs(free) <= bound, 0.0, free - np.sign(free) * bound)
+        np.testing.assert_allclose(step_arm(model, dq, tau), expected, atol=1e-13)
+        stuck += np.sum(expected == 0)
+        slid += np.sum(expected != 0)
+    assert stuck > 100 and slid > 100          # both regimes were exercised
+
+
+def test_step_of_a_coupled_arm_obeys_the_coulomb_law():
+    """|f_i| <= F_c,i; a moving joint gets F_c,i against its motion; a joint held below F_c,i rests."""
+    rng = np.random.default_rng(6)
+    M, D, fc = _coupled_mass(3), rng.uniform(0, 1, 7), rng.uniform(0.2, 1, 7)
+    model = ArmModel(M=M, damping=D, friction=fc, delay=0, ts=TS)
+    stuck = 0
+    for _ in range(200):
+        dq = rng.normal(scale=0.003, size=7) * rng.integers(0, 2, 7)
+        tau = rng.normal(scale=1.0, size=7)
+        out = step_arm(model, dq, tau)
+        # (M + ts D) dq+ = M dq + ts (tau - f) gives the friction force that acted.
+        f = tau - ((M + TS * np.diag(D)) @ out - M @ dq) / TS
+        assert np.all(np.abs(f) <= fc * (1 + 1e-6))
+        moving = np.abs(out) > 1e-9
+        np.testing.assert_allclose(f[moving], fc[moving] * np.sign(out[moving]), rtol=1e-5)
+        stuck += np.sum(~moving)
+    assert stuck > 50
+
+
+def _pid(kp, ki):
+    return ControllerSpec(kind='pid', ts=0.001, nc=3, kp=kp * np.eye(3), ki=ki * np.eye(3),
+                          kd=np.zeros((3, 3)))
+
+
+def _ifir(seed=0):
+    H = np.zeros((4, 3, 3))
+    H[0], H[1] = 30.0 * np.eye(3), 10.0 * np.eye(3)
+    return ControllerSpec(kind='ifir', ts=0.005, nc=3, order=4, H=H, Gamma=400.0 * np.eye(3))
+
+
+@pytest.mark.parametrize('spec', [_pid(40.0, 600.0), _ifir()], ids=['pid', 'ifir'])
+def test_a_frictionless_arm_without_pose_task_is_its_flange_mass(spec):
+    """With no damping, friction or pose task, from rest, dq stays in the range of M^-1 J_v^T and the
+    flange is the rigid mass Lambda = (J_v M^-1 J_v^T)^-1: the channel model of that mass (exact
+    under the hold, core/prediction.py) with the same delay must give the same loop."""
+    M = _coupled_mass(7)
+    model = ArmModel(M=M, damping=np.zeros(7), friction=np.zeros(7), delay=2, ts=TS)
+    Jv = kinematics.jacobian(Q0)[:3]
+    Lam = np.linalg.inv(Jv @ np.linalg.solve(M, Jv.T))
+    n = 1500
+    r = np.zeros((n, 3))
+    r[100:] = [1e-4, -0.5e-4, 0.8e-4]        # small, so J hardly changes over the motion
+    y = simulate_cartesian_loop(model, spec, r, Q0, NO_TASK)
+    flange = prediction.impedance_plant(Lam, np.zeros((3, 3)), 2 * TS, TS)
+    expected = prediction.simulate_closed_loop(flange, spec, r)
+    assert np.abs(y).max() > 0.5e-4
+    np.testing.assert_allclose(y, expected, atol=2e-3 * np.abs(expected).max())
+
+
+def test_an_arm_held_by_its_friction_does_not_move():
+    """Commands below every joint's breakaway torque leave the flange exactly at rest, which a
+    smooth friction term would not."""
+    model = ArmModel(M=_coupled_mass(), damping=np.full(7, 0.2), friction=np.full(7, 50.0),
+                     delay=1, ts=TS)
+    r = np.zeros((800, 3))
+    r[100:] = [0.01, 0.0, -0.01]
+    y = simulate_cartesian_loop(model, _pid(40.0, 100.0), r, Q0, NO_TASK)
+    assert np.all(y == 0.0)
+    slipping = ArmModel(M=model.M, damping=model.damping, friction=np.full(7, 0.05), delay=1, ts=TS)
+    assert np.abs(simulate_cartesian_loop(slipping, _pid(40.0, 100.0), r, Q0, NO_TASK)).max() > 1e-3
+
+
+def test_the_loop_refuses_a_controller_that_is_not_cartesian():
+    model = ArmModel(M=np.eye(7), damping=np.zeros(7), friction=np.zeros(7), delay=0, ts=TS)
+    one = ControllerSpec(kind='pid', ts=0.001, nc=1, kp=np.eye(1), ki=np.eye(1), kd=np.zeros((1, 1)))
+    with pytest.raises(InputError):
+        simulate_cartesian_loop(model, one, np.zeros((10, 1)), Q0, NO_TASK)
+
+
+def test_the_simulated_fr3s_cartesian_probe_gives_mujocos_mass_matrix():
+    """Against the physics: the arm model of a Cartesian probe of the simulated FR3 (every effect of
+    the calibrated plant on) holds MuJoCo's joint-space mass matrix at the probe's pose, on the
+    joints the probe moves."""
+    import mujoco
+    from ifir_ros.experiment.run import load_setup, make_sim
+    from ifir_ros.interface.schemas import probe_config
+    from ifir_ros.runtime.lockstep import run_probe
+    from ifir_ros.runtime.probe import ProbeRuntime
+    setup = load_setup('cartesian_mimo_mr1', [('probe', 'duration', 30.0)])
+    sim = make_sim(setup, 'train')
+    data = run_probe(sim, ProbeRuntime(probe_config(setup.probe, payload='none'))).to_probe_data()
+    model = identify_arm(data)
+    sim.set_joint_state(data.q[0], np.zeros(7))
+    mujoco.mj_forward(sim.model, sim.data)
+    full = np.zeros((sim.model.nv, sim.model.nv))
+    mujoco.mj_fullM(sim.model, sim.data, full)
+    arm = full[:6, :6]                         # joints 1-6 (joint 7's link and rotor are elastic)
+    np.testing.assert_allclose(np.diag(model.M)[:6], np.diag(arm), rtol=0.25)
+    assert np.abs(model.M[:6, :6] - arm).max() < 0.12 * np.abs(arm).max()
+    assert 1 <= model.delay <= 8               # one tick, the 200 Hz torque loop and dq filter
+    assert np.all(model.friction[:4] > 0.5)    # the Coulomb friction of joints 1-4, 1.137 Nm
+
+
+def test_the_experiment_predicts_a_cartesian_record_on_its_arm_model():
+    """ifir_experiment's prediction: the arm model from the evaluation's start pose when the record
+    has its joint record, the channel models when it has not."""
+    from sim_bridge.state import named_poses
+    from ifir_ros.experiment.run import load_setup, predict, profile_tests
+    from ifir_ros.core.metrics import nrmse
+    setup = load_setup('cartesian_mimo_offset')
+    M = _coupled_mass()
+    truth = ArmModel(M=M, damping=np.full(7, 0.5), friction=np.full(7, 0.3), delay=2, ts=TS)
+    inverse = np.linalg.inv(M + TS * np.diag(truth.damping))
+    data = _record(lambda dq, tau: step_arm(truth, dq, tau, inverse), 12000, delay=2)
+    rng = np.random.default_rng(8)
+    data.u, data.y = rng.normal(size=(12000, 3)), rng.normal(scale=0.01, size=(12000, 3))
+    specs = {'pid': _pid(40.0, 600.0)}
+    values, model = predict(setup, data, specs)
+    assert model == 'arm' and set(values) == {'random', 'trapezoid'}
+    arm = identify_arm(data)
+    gains = controller_config(dict(setup.controller)).task_gains
+    profile, _, duration, reference = [t for t in profile_tests(setup) if t[0] == 'trapezoid'][0]
+    r = reference(np.arange(int(round(duration / TS)) + 1) * TS)
+    y = simulate_cartesian_loop(arm, specs['pid'], r, named_poses()['cartesian_offset'], gains)
+    assert values['trapezoid']['pid'] == pytest.approx(nrmse(y, setup.model.simulate(r, TS)), rel=1e-12)
+    bare = ProbeData(u=data.u, y=data.y, ts=TS, segments=data.segments, meta=data.meta)
+    assert predict(setup, bare, specs)[1] == 'channels'

@@ -374,17 +374,17 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 0.9476
+  seconds: 0.9203
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 29.60966419502889
   rounds: 2
   gram_condition: 49836.94790735728
   timings:
-    resample: 0.00185
-    virtual_error: 0.00211
-    gram: 0.04155
-    solve: 0.77031
-    cuts: 0.03697
-    certificate: 0.09483
-  eps_selection_seconds: 3.0821
+    resample: 0.00192
+    virtual_error: 0.00218
+    gram: 0.04007
+    solve: 0.73979
+    cuts: 0.05319
+    certificate: 0.08314
+  eps_selection_seconds: 3.0859

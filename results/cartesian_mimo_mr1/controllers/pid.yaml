@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0075
+  seconds: 0.0077
   solver: pid_vrft
   objective: 13.220581515819688
   fit_ts: 0.005
   timings:
-    resample: 0.00203
-    virtual_error: 0.0019
-    solve: 0.00358
+    resample: 0.00199
+    virtual_error: 0.00199
+    solve: 0.00371

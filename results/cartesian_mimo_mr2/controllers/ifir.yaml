@@ -376,18 +376,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.0782
+  seconds: 1.1468
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 12.614412804736515
   rounds: 2
   gram_condition: 4014867.166537674
   timings:
-    resample: 0.002
-    virtual_error: 0.00195
-    gram: 0.03759
-    solve: 0.74735
-    cuts: 0.06446
-    certificate: 0.22486
+    resample: 0.00197
+    virtual_error: 0.00232
+    gram: 0.03834
+    solve: 0.81039
+    cuts: 0.07215
+    certificate: 0.2216
   objective_lower_bound: 12.613659596213129
-  eps_selection_seconds: 1.1463
+  eps_selection_seconds: 1.2218

@@ -20,11 +20,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0063
+  seconds: 0.0068
   solver: pid_vrft
   objective: 23.55056242680462
   fit_ts: 0.005
   timings:
-    resample: 0.00207
-    virtual_error: 0.00209
-    solve: 0.00218
+    resample: 0.00214
+    virtual_error: 0.00233
+    solve: 0.00233

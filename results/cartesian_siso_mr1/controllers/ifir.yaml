@@ -512,52 +512,52 @@ passivity:
   bound: 162.9803876167175
   grid: 65536
 training:
-  seconds: 0.1865
+  seconds: 0.172
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.0561
+    seconds: 0.0528
     solver: daqp/dual
     status: certified
     objective: 16.136786002015022
     rounds: 6
     gram_condition: 89839.02048672286
     timings:
-      resample: 0.00041
+      resample: 0.0004
       virtual_error: 0.0015
-      gram: 0.01526
-      solve: 0.02269
-      cuts: 0.01445
-      certificate: 0.00182
-    eps_selection_seconds: 0.4118
+      gram: 0.01416
+      solve: 0.02127
+      cuts: 0.0138
+      certificate: 0.00165
+    eps_selection_seconds: 0.3945
   - samples: 9000
-    seconds: 0.0734
+    seconds: 0.0688
     solver: daqp/dual
     status: certified
     objective: 0.8652344513487915
     rounds: 6
     gram_condition: 214372.4829433484
     timings:
-      resample: 0.00043
-      virtual_error: 0.00155
-      gram: 0.01563
-      solve: 0.03473
-      cuts: 0.01923
-      certificate: 0.00181
-    eps_selection_seconds: 0.936
+      resample: 0.0004
+      virtual_error: 0.00153
+      gram: 0.01487
+      solve: 0.03262
+      cuts: 0.01772
+      certificate: 0.00167
+    eps_selection_seconds: 0.8639
   - samples: 9000
-    seconds: 0.057
+    seconds: 0.0504
     solver: daqp/dual
     status: certified
     objective: 3.273975388410516
     rounds: 6
     gram_condition: 190206.42399628856
     timings:
-      resample: 0.00044
-      virtual_error: 0.00167
-      gram: 0.01608
-      solve: 0.02066
-      cuts: 0.01629
-      certificate: 0.00186
-    eps_selection_seconds: 0.8929
+      resample: 0.00039
+      virtual_error: 0.00137
+      gram: 0.01454
+      solve: 0.01803
+      cuts: 0.01439
+      certificate: 0.00168
+    eps_selection_seconds: 0.7977

@@ -14,7 +14,7 @@ passivity:
   bound: 167.05488688574115
   grid: 0
 training:
-  seconds: 0.0086
+  seconds: 0.0076
   samples: 11994
   solver: pid_vrft
   per_axis:
@@ -24,24 +24,24 @@ training:
     objective: 11.575906571825387
     fit_ts: 0.005
     timings:
-      resample: 0.00045
-      virtual_error: 0.00152
-      solve: 0.00064
+      resample: 0.00047
+      virtual_error: 0.00139
+      solve: 0.00074
   - samples: 11994
-    seconds: 0.003
+    seconds: 0.0026
     solver: pid_vrft
     objective: 1.212368105874596
     fit_ts: 0.005
     timings:
-      resample: 0.00051
-      virtual_error: 0.00175
-      solve: 0.0007
+      resample: 0.00046
+      virtual_error: 0.00145
+      solve: 0.00068
   - samples: 11994
-    seconds: 0.003
+    seconds: 0.0024
     solver: pid_vrft
     objective: 3.784511659462118
     fit_ts: 0.005
     timings:
-      resample: 0.00056
-      virtual_error: 0.00168
-      solve: 0.00072
+      resample: 0.00042
+      virtual_error: 0.00137
+      solve: 0.00061

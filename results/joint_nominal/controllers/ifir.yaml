@@ -138,7 +138,7 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0506
+  seconds: 0.0509
   solver: daqp/dual
   status: certified
   objective: 0.7598604761218024
@@ -146,9 +146,9 @@ training:
   gram_condition: 4595929.547308772
   timings:
     resample: 0.00103
-    virtual_error: 0.00066
-    gram: 0.01071
-    solve: 0.01953
-    cuts: 0.01686
-    certificate: 0.00178
-  eps_selection_seconds: 1.1906
+    virtual_error: 0.00074
+    gram: 0.01026
+    solve: 0.02004
+    cuts: 0.01708
+    certificate: 0.00177
+  eps_selection_seconds: 1.2109

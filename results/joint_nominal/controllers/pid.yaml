@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.003
+  seconds: 0.0028
   solver: pid_vrft
   objective: 1.7808464319094133
   fit_ts: 0.005
   timings:
-    resample: 0.00108
-    virtual_error: 0.00065
-    solve: 0.00131
+    resample: 0.00106
+    virtual_error: 0.0006
+    solve: 0.00118

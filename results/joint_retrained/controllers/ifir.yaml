@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0582
+  seconds: 0.0541
   solver: daqp/dual
   status: certified
   objective: 0.07990519649300291
   rounds: 6
   gram_condition: 4584573.282244771
   timings:
-    resample: 0.00106
-    virtual_error: 0.00074
-    gram: 0.01085
-    solve: 0.02572
-    cuts: 0.01794
-    certificate: 0.0019
-  eps_selection_seconds: 1.5889
+    resample: 0.001
+    virtual_error: 0.00079
+    gram: 0.0103
+    solve: 0.02375
+    cuts: 0.01644
+    certificate: 0.00178
+  eps_selection_seconds: 1.5303

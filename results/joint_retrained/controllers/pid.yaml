@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0032
+  seconds: 0.0028
   solver: pid_vrft
   objective: 0.42854856433994787
   fit_ts: 0.005
   timings:
-    resample: 0.00121
-    virtual_error: 0.00074
-    solve: 0.00129
+    resample: 0.00105
+    virtual_error: 0.00058
+    solve: 0.00117

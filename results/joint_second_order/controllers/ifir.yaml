@@ -139,17 +139,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0558
+  seconds: 0.051
   solver: daqp/dual
   status: certified
   objective: 1.3206193899324548
   rounds: 8
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.00105
-    virtual_error: 0.00089
-    gram: 0.01138
-    solve: 0.01578
-    cuts: 0.02467
-    certificate: 0.00201
-  eps_selection_seconds: 0.9054
+    resample: 0.00102
+    virtual_error: 0.00087
+    gram: 0.01092
+    solve: 0.01412
+    cuts: 0.02236
+    certificate: 0.00175
+  eps_selection_seconds: 0.8888

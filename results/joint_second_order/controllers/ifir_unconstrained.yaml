@@ -139,15 +139,15 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0179
+  seconds: 0.0168
   solver: cholesky
   status: unconstrained
   objective: 0.40699950955399067
   rounds: 1
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.00105
-    virtual_error: 0.00089
-    gram: 0.01138
-    solve: 0.00269
-    certificate: 0.00194
+    resample: 0.00102
+    virtual_error: 0.00087
+    gram: 0.01092
+    solve: 0.00229
+    certificate: 0.00173

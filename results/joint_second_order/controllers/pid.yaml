@@ -16,11 +16,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0034
+  seconds: 0.0031
   solver: pid_vrft
   objective: 1.8234823095087815
   fit_ts: 0.005
   timings:
-    resample: 0.00113
-    virtual_error: 0.00089
-    solve: 0.00141
+    resample: 0.00102
+    virtual_error: 0.00078
+    solve: 0.0013

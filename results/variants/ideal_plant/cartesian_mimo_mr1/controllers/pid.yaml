@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0095
+  seconds: 0.0091
   solver: pid_vrft
   objective: 13.006441886922499
   fit_ts: 0.005
   timings:
-    resample: 0.00254
-    virtual_error: 0.00255
-    solve: 0.00441
+    resample: 0.00219
+    virtual_error: 0.00179
+    solve: 0.00515

@@ -375,18 +375,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.012
+  seconds: 0.7725
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 12.865181233598172
   rounds: 2
   gram_condition: 8341158.88443542
   timings:
-    resample: 0.00246
-    virtual_error: 0.00305
-    gram: 0.0456
-    solve: 0.69835
-    cuts: 0.06105
-    certificate: 0.20148
+    resample: 0.00185
+    virtual_error: 0.002
+    gram: 0.03682
+    solve: 0.53825
+    cuts: 0.03885
+    certificate: 0.15474
   objective_lower_bound: 12.863752806429659
-  eps_selection_seconds: 1.096
+  eps_selection_seconds: 0.8395

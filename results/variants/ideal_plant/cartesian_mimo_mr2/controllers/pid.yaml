@@ -20,11 +20,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0078
+  seconds: 0.0064
   solver: pid_vrft
   objective: 22.542654897523533
   fit_ts: 0.005
   timings:
-    resample: 0.00254
-    virtual_error: 0.00264
-    solve: 0.00263
+    resample: 0.00196
+    virtual_error: 0.00227
+    solve: 0.0022

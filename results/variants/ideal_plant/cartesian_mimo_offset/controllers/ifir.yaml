@@ -374,17 +374,17 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.2869
+  seconds: 1.002
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 29.41186099426987
   rounds: 2
   gram_condition: 47467.945172330335
   timings:
-    resample: 0.00254
-    virtual_error: 0.00304
-    gram: 0.04917
-    solve: 1.06717
-    cuts: 0.052
-    certificate: 0.11299
-  eps_selection_seconds: 3.9105
+    resample: 0.00194
+    virtual_error: 0.00217
+    gram: 0.04333
+    solve: 0.81323
+    cuts: 0.05296
+    certificate: 0.08837
+  eps_selection_seconds: 3.1358

@@ -512,52 +512,52 @@ passivity:
   bound: 169.01775136227448
   grid: 65536
 training:
-  seconds: 0.6673
+  seconds: 0.5057
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.0828
+    seconds: 0.0644
     solver: daqp/dual
     status: certified
     objective: 15.960756054612022
     rounds: 5
     gram_condition: 80600.2139660143
     timings:
-      resample: 0.00053
-      virtual_error: 0.00201
-      gram: 0.01839
-      solve: 0.03957
-      cuts: 0.01994
-      certificate: 0.00235
-    eps_selection_seconds: 0.6071
+      resample: 0.00042
+      virtual_error: 0.0016
+      gram: 0.01569
+      solve: 0.02998
+      cuts: 0.01501
+      certificate: 0.00169
+    eps_selection_seconds: 0.462
   - samples: 9000
-    seconds: 0.4419
+    seconds: 0.3328
     solver: daqp/dual
     status: certified
     objective: 6.149672650581449
     rounds: 13
     gram_condition: 205002.39714433107
     timings:
-      resample: 0.00053
-      virtual_error: 0.00192
-      gram: 0.01935
-      solve: 0.34821
-      cuts: 0.06965
-      certificate: 0.00229
-    eps_selection_seconds: 1.2929
+      resample: 0.0004
+      virtual_error: 0.00137
+      gram: 0.01462
+      solve: 0.26473
+      cuts: 0.04977
+      certificate: 0.0019
+    eps_selection_seconds: 0.9884
   - samples: 9000
-    seconds: 0.1426
+    seconds: 0.1085
     solver: daqp/dual
     status: certified
     objective: 3.1849239419792865
     rounds: 6
     gram_condition: 180868.30996872825
     timings:
-      resample: 0.00051
-      virtual_error: 0.00194
-      gram: 0.01884
-      solve: 0.09253
-      cuts: 0.02651
-      certificate: 0.00228
-    eps_selection_seconds: 1.2779
+      resample: 0.00044
+      virtual_error: 0.00144
+      gram: 0.0151
+      solve: 0.07036
+      cuts: 0.01932
+      certificate: 0.00182
+    eps_selection_seconds: 0.9965

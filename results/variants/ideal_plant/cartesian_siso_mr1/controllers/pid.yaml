@@ -14,34 +14,34 @@ passivity:
   bound: 167.39612642007117
   grid: 0
 training:
-  seconds: 0.011
+  seconds: 0.0077
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0035
+    seconds: 0.0027
     solver: pid_vrft
     objective: 11.295383805305727
     fit_ts: 0.005
     timings:
-      resample: 0.0006
-      virtual_error: 0.00197
-      solve: 0.00093
+      resample: 0.00048
+      virtual_error: 0.00148
+      solve: 0.00071
   - samples: 11994
-    seconds: 0.0039
+    seconds: 0.0024
     solver: pid_vrft
     objective: 1.1903921924322352
     fit_ts: 0.005
     timings:
-      resample: 0.00074
-      virtual_error: 0.00223
-      solve: 0.00094
+      resample: 0.00042
+      virtual_error: 0.00139
+      solve: 0.00062
   - samples: 11994
-    seconds: 0.0036
+    seconds: 0.0026
     solver: pid_vrft
     objective: 3.6140796627734653
     fit_ts: 0.005
     timings:
-      resample: 0.00063
-      virtual_error: 0.00207
-      solve: 0.00085
+      resample: 0.00045
+      virtual_error: 0.00145
+      solve: 0.00067

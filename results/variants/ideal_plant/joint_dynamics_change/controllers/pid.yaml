@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0031
+  seconds: 0.0028
   solver: pid_vrft
   objective: 0.16737839644446256
   fit_ts: 0.005
   timings:
-    resample: 0.00105
-    virtual_error: 0.00073
-    solve: 0.00132
+    resample: 0.00103
+    virtual_error: 0.00056
+    solve: 0.00117

@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0672
+  seconds: 0.0625
   solver: daqp/dual
   status: certified
   objective: 0.09007579282288272
   rounds: 5
   gram_condition: 1102010.0110866972
   timings:
-    resample: 0.00097
-    virtual_error: 0.00068
-    gram: 0.01123
-    solve: 0.03391
-    cuts: 0.01854
-    certificate: 0.00191
-  eps_selection_seconds: 1.5276
+    resample: 0.001
+    virtual_error: 0.00064
+    gram: 0.01115
+    solve: 0.03085
+    cuts: 0.0171
+    certificate: 0.00175
+  eps_selection_seconds: 1.4783

@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0891
+  seconds: 0.0857
   solver: daqp/dual
   status: certified
   objective: 0.02865063507145256
   rounds: 6
   gram_condition: 1123047.3136262887
   timings:
-    resample: 0.00103
-    virtual_error: 0.00068
-    gram: 0.01112
-    solve: 0.05202
-    cuts: 0.02235
-    certificate: 0.00186
-  eps_selection_seconds: 1.3921
+    resample: 0.00097
+    virtual_error: 0.00062
+    gram: 0.01096
+    solve: 0.04978
+    cuts: 0.02158
+    certificate: 0.00182
+  eps_selection_seconds: 1.4421

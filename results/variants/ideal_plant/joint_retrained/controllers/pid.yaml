@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.003
+  seconds: 0.0029
   solver: pid_vrft
   objective: 0.08241648696785517
   fit_ts: 0.005
   timings:
-    resample: 0.00106
-    virtual_error: 0.00065
-    solve: 0.00126
+    resample: 0.00105
+    virtual_error: 0.00062
+    solve: 0.00122

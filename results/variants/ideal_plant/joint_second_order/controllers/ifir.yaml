@@ -139,17 +139,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.2106
+  seconds: 0.2026
   solver: daqp/dual
   status: certified
   objective: 0.13816072834090412
   rounds: 11
   gram_condition: 301624757.45324826
   timings:
-    resample: 0.001
-    virtual_error: 0.00083
-    gram: 0.01064
-    solve: 0.05703
-    cuts: 0.0443
-    certificate: 0.09679
-  eps_selection_seconds: 0.5319
+    resample: 0.00095
+    virtual_error: 0.0008
+    gram: 0.01084
+    solve: 0.05325
+    cuts: 0.04125
+    certificate: 0.09554
+  eps_selection_seconds: 0.5298

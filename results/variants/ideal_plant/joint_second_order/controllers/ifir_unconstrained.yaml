@@ -139,15 +139,15 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0179
+  seconds: 0.0183
   solver: cholesky
   status: unconstrained
   objective: 0.020779455996704662
   rounds: 1
   gram_condition: 301624757.45324826
   timings:
-    resample: 0.001
-    virtual_error: 0.00083
-    gram: 0.01064
-    solve: 0.00329
-    certificate: 0.00217
+    resample: 0.00095
+    virtual_error: 0.0008
+    gram: 0.01084
+    solve: 0.00388
+    certificate: 0.00187

@@ -16,11 +16,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0033
+  seconds: 0.0031
   solver: pid_vrft
   objective: 0.23768643512565565
   fit_ts: 0.005
   timings:
-    resample: 0.00113
-    virtual_error: 0.00084
-    solve: 0.00134
+    resample: 0.00103
+    virtual_error: 0.00075
+    solve: 0.00131

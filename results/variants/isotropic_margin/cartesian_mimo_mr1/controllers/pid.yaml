@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0072
+  seconds: 0.0075
   solver: pid_vrft
   objective: 13.220581515819688
   fit_ts: 0.005
   timings:
-    resample: 0.00196
-    virtual_error: 0.00194
-    solve: 0.00331
+    resample: 0.00198
+    virtual_error: 0.00181
+    solve: 0.00369

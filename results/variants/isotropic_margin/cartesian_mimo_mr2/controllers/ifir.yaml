@@ -376,18 +376,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.1521
+  seconds: 1.1078
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 12.614412804736515
   rounds: 2
   gram_condition: 4014867.166537674
   timings:
-    resample: 0.00206
-    virtual_error: 0.0022
-    gram: 0.04767
-    solve: 0.80467
-    cuts: 0.06689
-    certificate: 0.22862
+    resample: 0.00186
+    virtual_error: 0.00206
+    gram: 0.03632
+    solve: 0.79484
+    cuts: 0.05712
+    certificate: 0.21565
   objective_lower_bound: 12.613659596213129
-  eps_selection_seconds: 1.2179
+  eps_selection_seconds: 1.1768

@@ -20,11 +20,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.007
+  seconds: 0.0062
   solver: pid_vrft
   objective: 23.55056242680462
   fit_ts: 0.005
   timings:
-    resample: 0.0022
-    virtual_error: 0.00238
-    solve: 0.00246
+    resample: 0.00199
+    virtual_error: 0.00206
+    solve: 0.00219

@@ -374,18 +374,18 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.0994
+  seconds: 1.1182
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 16.60041351124877
   rounds: 2
   gram_condition: 49836.94790735728
   timings:
-    resample: 0.00194
-    virtual_error: 0.00211
-    gram: 0.04457
-    solve: 0.94031
-    cuts: 0.04677
-    certificate: 0.0637
+    resample: 0.00195
+    virtual_error: 0.00239
+    gram: 0.03459
+    solve: 0.9819
+    cuts: 0.03556
+    certificate: 0.0618
   objective_lower_bound: 16.59975676847405
-  eps_selection_seconds: 2.5276
+  eps_selection_seconds: 2.6575

@@ -512,52 +512,52 @@ passivity:
   bound: 162.9803876167175
   grid: 65536
 training:
-  seconds: 0.177
+  seconds: 0.1737
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.0538
+    seconds: 0.0539
     solver: daqp/dual
     status: certified
     objective: 16.136786002015022
     rounds: 6
     gram_condition: 89839.02048672286
     timings:
-      resample: 0.0004
+      resample: 0.00047
       virtual_error: 0.0015
-      gram: 0.01474
-      solve: 0.02191
-      cuts: 0.0136
-      certificate: 0.00167
-    eps_selection_seconds: 0.4003
+      gram: 0.01457
+      solve: 0.02178
+      cuts: 0.01376
+      certificate: 0.00178
+    eps_selection_seconds: 0.3923
   - samples: 9000
-    seconds: 0.0701
+    seconds: 0.0686
     solver: daqp/dual
     status: certified
     objective: 0.8652344513487915
     rounds: 6
     gram_condition: 214372.4829433484
     timings:
-      resample: 0.00042
-      virtual_error: 0.00148
-      gram: 0.01531
-      solve: 0.03299
-      cuts: 0.01821
-      certificate: 0.00172
-    eps_selection_seconds: 0.8972
+      resample: 0.00044
+      virtual_error: 0.00143
+      gram: 0.01461
+      solve: 0.03285
+      cuts: 0.01759
+      certificate: 0.00168
+    eps_selection_seconds: 0.8626
   - samples: 9000
-    seconds: 0.0531
+    seconds: 0.0512
     solver: daqp/dual
     status: certified
     objective: 3.273975388410516
     rounds: 6
     gram_condition: 190206.42399628856
     timings:
-      resample: 0.0004
-      virtual_error: 0.00163
-      gram: 0.01544
-      solve: 0.01896
-      cuts: 0.0149
-      certificate: 0.00175
-    eps_selection_seconds: 0.8334
+      resample: 0.00039
+      virtual_error: 0.00142
+      gram: 0.01469
+      solve: 0.01844
+      cuts: 0.0146
+      certificate: 0.00171
+    eps_selection_seconds: 0.8087

@@ -14,34 +14,34 @@ passivity:
   bound: 167.05488688574115
   grid: 0
 training:
-  seconds: 0.0079
+  seconds: 0.0073
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0025
+    seconds: 0.0024
     solver: pid_vrft
     objective: 11.575906571825387
     fit_ts: 0.005
     timings:
-      resample: 0.00044
+      resample: 0.00043
       virtual_error: 0.00137
-      solve: 0.00065
+      solve: 0.00063
   - samples: 11994
-    seconds: 0.0028
+    seconds: 0.0025
     solver: pid_vrft
     objective: 1.212368105874596
     fit_ts: 0.005
     timings:
-      resample: 0.00053
-      virtual_error: 0.00161
-      solve: 0.00067
+      resample: 0.00043
+      virtual_error: 0.00143
+      solve: 0.00061
   - samples: 11994
-    seconds: 0.0026
+    seconds: 0.0024
     solver: pid_vrft
     objective: 3.784511659462118
     fit_ts: 0.005
     timings:
-      resample: 0.00046
-      virtual_error: 0.00145
-      solve: 0.00065
+      resample: 0.00043
+      virtual_error: 0.00136
+      solve: 0.00062

@@ -20,6 +20,6 @@ training:
   objective: 1.7808464319094133
   fit_ts: 0.005
   timings:
-    resample: 0.00106
-    virtual_error: 0.00063
-    solve: 0.00121
+    resample: 0.00102
+    virtual_error: 0.00065
+    solve: 0.00124

@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0514
+  seconds: 0.0505
   solver: daqp/dual
   status: certified
   objective: 0.7598604761218024
   rounds: 6
   gram_condition: 4595929.547308772
   timings:
-    resample: 0.00098
-    virtual_error: 0.00064
-    gram: 0.01058
-    solve: 0.02018
-    cuts: 0.01723
-    certificate: 0.00175
-  eps_selection_seconds: 1.2786
+    resample: 0.00101
+    virtual_error: 0.00067
+    gram: 0.01043
+    solve: 0.0198
+    cuts: 0.01689
+    certificate: 0.00168
+  eps_selection_seconds: 1.0868

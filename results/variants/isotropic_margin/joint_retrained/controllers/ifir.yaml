@@ -138,17 +138,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0562
+  seconds: 0.0535
   solver: daqp/dual
   status: certified
   objective: 0.07990519649300291
   rounds: 6
   gram_condition: 4584573.282244771
   timings:
-    resample: 0.00104
-    virtual_error: 0.00078
-    gram: 0.01075
-    solve: 0.02469
-    cuts: 0.01716
-    certificate: 0.00179
-  eps_selection_seconds: 1.5582
+    resample: 0.00101
+    virtual_error: 0.00073
+    gram: 0.01037
+    solve: 0.02374
+    cuts: 0.01589
+    certificate: 0.00174
+  eps_selection_seconds: 1.4203

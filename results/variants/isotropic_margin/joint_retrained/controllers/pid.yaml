@@ -20,6 +20,6 @@ training:
   objective: 0.42854856433994787
   fit_ts: 0.005
   timings:
-    resample: 0.00105
-    virtual_error: 0.00063
-    solve: 0.00123
+    resample: 0.00108
+    virtual_error: 0.0006
+    solve: 0.00126

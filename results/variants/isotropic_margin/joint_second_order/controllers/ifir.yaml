@@ -139,17 +139,17 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0525
+  seconds: 0.0529
   solver: daqp/dual
   status: certified
   objective: 1.3206193899324548
   rounds: 8
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.00101
+    resample: 0.00098
     virtual_error: 0.0008
-    gram: 0.01124
-    solve: 0.01432
-    cuts: 0.0233
-    certificate: 0.00182
-  eps_selection_seconds: 0.9183
+    gram: 0.01093
+    solve: 0.01473
+    cuts: 0.02351
+    certificate: 0.00198
+  eps_selection_seconds: 0.8121

@@ -139,15 +139,15 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0192
+  seconds: 0.0167
   solver: cholesky
   status: unconstrained
   objective: 0.40699950955399067
   rounds: 1
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.00101
+    resample: 0.00098
     virtual_error: 0.0008
-    gram: 0.01124
-    solve: 0.00365
-    certificate: 0.00246
+    gram: 0.01093
+    solve: 0.00227
+    certificate: 0.00169

@@ -16,11 +16,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0032
+  seconds: 0.0033
   solver: pid_vrft
   objective: 1.8234823095087815
   fit_ts: 0.005
   timings:
-    resample: 0.00105
-    virtual_error: 0.00077
-    solve: 0.00138
+    resample: 0.00112
+    virtual_error: 0.0009
+    solve: 0.00127

@@ -374,16 +374,16 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 1.008
+  seconds: 0.9649
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 9.793692250942318
   rounds: 2
   gram_condition: 373819.42691105
   timings:
-    resample: 0.00197
-    virtual_error: 0.0022
-    gram: 0.04239
-    solve: 0.81168
-    cuts: 0.03454
-    certificate: 0.11519
+    resample: 0.00188
+    virtual_error: 0.00239
+    gram: 0.03635
+    solve: 0.78453
+    cuts: 0.03369
+    certificate: 0.1061

@@ -18,11 +18,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0077
+  seconds: 0.0079
   solver: pid_vrft
   objective: 11.477272127117866
   fit_ts: 0.005
   timings:
-    resample: 0.00206
-    virtual_error: 0.00209
-    solve: 0.00358
+    resample: 0.00194
+    virtual_error: 0.00194
+    solve: 0.00403

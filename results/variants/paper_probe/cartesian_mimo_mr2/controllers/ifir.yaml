@@ -375,17 +375,17 @@ passivity:
   grid: 65536
 training:
   samples: 10800
-  seconds: 0.8682
+  seconds: 0.8186
   solver: 'auto: daqp/dual, then ipm + lift'
   status: certified
   objective: 9.72545285742434
   rounds: 2
   gram_condition: 10662286.2807301
   timings:
-    resample: 0.00197
-    virtual_error: 0.00234
-    gram: 0.03715
-    solve: 0.67682
-    cuts: 0.07622
-    certificate: 0.07368
+    resample: 0.00184
+    virtual_error: 0.00229
+    gram: 0.03456
+    solve: 0.63636
+    cuts: 0.06265
+    certificate: 0.08086
   objective_lower_bound: 9.723015000668397

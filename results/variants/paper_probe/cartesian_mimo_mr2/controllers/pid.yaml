@@ -19,11 +19,11 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0066
+  seconds: 0.0064
   solver: pid_vrft
   objective: 21.022833844503822
   fit_ts: 0.005
   timings:
-    resample: 0.00205
-    virtual_error: 0.00225
-    solve: 0.0023
+    resample: 0.00197
+    virtual_error: 0.00214
+    solve: 0.00227

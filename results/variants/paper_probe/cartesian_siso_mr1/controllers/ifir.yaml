@@ -512,49 +512,49 @@ passivity:
   bound: 84.98788578481589
   grid: 65536
 training:
-  seconds: 0.2899
+  seconds: 0.2755
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.0263
+    seconds: 0.0248
     solver: daqp/dual
     status: certified
     objective: 8.461137695701936
     rounds: 4
     gram_condition: 2473954.422004051
     timings:
-      resample: 0.00045
+      resample: 0.00042
       virtual_error: 0.00161
-      gram: 0.01597
-      solve: 0.00264
-      cuts: 0.00375
-      certificate: 0.00184
+      gram: 0.0148
+      solve: 0.00244
+      cuts: 0.00369
+      certificate: 0.00187
   - samples: 9000
-    seconds: 0.1664
+    seconds: 0.1569
     solver: daqp/dual
     status: certified
     objective: 0.9484038425996388
     rounds: 8
     gram_condition: 3534890.461095592
     timings:
-      resample: 0.00041
-      virtual_error: 0.00153
-      gram: 0.01579
-      solve: 0.11378
-      cuts: 0.03294
-      certificate: 0.00192
+      resample: 0.0004
+      virtual_error: 0.00147
+      gram: 0.01495
+      solve: 0.10742
+      cuts: 0.03089
+      certificate: 0.00176
   - samples: 9000
-    seconds: 0.0972
+    seconds: 0.0938
     solver: daqp/dual
     status: certified
     objective: 2.6769857555798047
     rounds: 6
     gram_condition: 3591719.389769152
     timings:
-      resample: 0.00042
-      virtual_error: 0.00154
-      gram: 0.01587
-      solve: 0.05672
-      cuts: 0.02088
-      certificate: 0.00173
+      resample: 0.00041
+      virtual_error: 0.00143
+      gram: 0.01478
+      solve: 0.0554
+      cuts: 0.02001
+      certificate: 0.00177

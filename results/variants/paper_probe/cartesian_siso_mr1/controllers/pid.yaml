@@ -14,34 +14,34 @@ passivity:
   bound: 176.36561278485138
   grid: 0
 training:
-  seconds: 0.0085
+  seconds: 0.0083
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0029
+    seconds: 0.0028
     solver: pid_vrft
     objective: 9.062585944061723
     fit_ts: 0.005
     timings:
-      resample: 0.00049
-      virtual_error: 0.00163
-      solve: 0.00077
+      resample: 0.00047
+      virtual_error: 0.00159
+      solve: 0.00075
   - samples: 11994
-    seconds: 0.0028
+    seconds: 0.0027
     solver: pid_vrft
     objective: 1.4642765701378018
     fit_ts: 0.005
     timings:
       resample: 0.00051
-      virtual_error: 0.00153
-      solve: 0.00075
+      virtual_error: 0.00147
+      solve: 0.00074
   - samples: 11994
     seconds: 0.0028
     solver: pid_vrft
     objective: 2.891920646352724
     fit_ts: 0.005
     timings:
-      resample: 0.00048
-      virtual_error: 0.00155
-      solve: 0.00075
+      resample: 0.00046
+      virtual_error: 0.00158
+      solve: 0.00073

@@ -138,16 +138,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.4231
+  seconds: 0.391
   solver: daqp/dual
   status: certified
   objective: 1.455438726100262
   rounds: 15
   gram_condition: 1575758.1891008615
   timings:
-    resample: 0.00105
-    virtual_error: 0.00071
-    gram: 0.01143
-    solve: 0.33702
-    cuts: 0.07094
-    certificate: 0.00197
+    resample: 0.00098
+    virtual_error: 0.00062
+    gram: 0.01071
+    solve: 0.31375
+    cuts: 0.06313
+    certificate: 0.00179

@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0033
+  seconds: 0.0029
   solver: pid_vrft
   objective: 2.9957124945166242
   fit_ts: 0.005
   timings:
-    resample: 0.00115
-    virtual_error: 0.00076
-    solve: 0.00136
+    resample: 0.00101
+    virtual_error: 0.00058
+    solve: 0.00133

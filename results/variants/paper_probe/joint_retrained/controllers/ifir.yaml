@@ -138,16 +138,16 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0285
+  seconds: 0.0258
   solver: daqp/dual
   status: certified
   objective: 0.011667674798135458
   rounds: 5
   gram_condition: 4044766.4234847813
   timings:
-    resample: 0.00105
-    virtual_error: 0.00073
-    gram: 0.01169
-    solve: 0.005
-    cuts: 0.0081
-    certificate: 0.00191
+    resample: 0.00099
+    virtual_error: 0.00064
+    gram: 0.01071
+    solve: 0.00429
+    cuts: 0.00745
+    certificate: 0.00174

@@ -15,11 +15,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0035
+  seconds: 0.0029
   solver: pid_vrft
   objective: 0.01826840930507974
   fit_ts: 0.005
   timings:
-    resample: 0.00134
-    virtual_error: 0.00078
-    solve: 0.00143
+    resample: 0.00112
+    virtual_error: 0.00061
+    solve: 0.00121

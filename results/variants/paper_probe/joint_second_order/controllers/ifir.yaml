@@ -139,7 +139,7 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 1.0038
+  seconds: 0.9224
   solver: daqp/dual
   status: certified
   objective: 1.9893380406916987
@@ -147,8 +147,8 @@ training:
   gram_condition: 33009076.753369536
   timings:
     resample: 0.00107
-    virtual_error: 0.00089
-    gram: 0.01133
-    solve: 0.55375
-    cuts: 0.10153
-    certificate: 0.33528
+    virtual_error: 0.00083
+    gram: 0.01069
+    solve: 0.51195
+    cuts: 0.08698
+    certificate: 0.31084

@@ -139,7 +139,7 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0176
+  seconds: 0.0182
   solver: cholesky
   status: unconstrained
   objective: 0.6358210888402455
@@ -147,7 +147,7 @@ training:
   gram_condition: 33009076.753369536
   timings:
     resample: 0.00107
-    virtual_error: 0.00089
-    gram: 0.01133
-    solve: 0.00238
-    certificate: 0.0019
+    virtual_error: 0.00083
+    gram: 0.01069
+    solve: 0.00372
+    certificate: 0.00184

@@ -16,11 +16,11 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0034
+  seconds: 0.0031
   solver: pid_vrft
   objective: 3.064610058869726
   fit_ts: 0.005
   timings:
-    resample: 0.00113
-    virtual_error: 0.00093
-    solve: 0.00132
+    resample: 0.0011
+    virtual_error: 0.00076
+    solve: 0.00122

@@ -23,16 +23,16 @@ terms are second order at the probe's speeds.
 law and timing; each step is exact for the friction as a set-valued force (a joint at rest stays
 there while the torque that would move it is within F_c), which a smooth tanh term is not.
 """
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal
 
 from . import kinematics as default_kinematics
-from .controller_spec import make_controller
 from .errors import InputError
 from .gram import segment_starts
 from .pose_task import pose_task_torque
+from .prediction import DIVERGENCE_FACTOR, runtime_controller
 
 __all__ = ['ArmModel', 'identify_arm', 'step_arm', 'simulate_cartesian_loop']
 
@@ -54,8 +54,6 @@ MASS_FLOOR = 0.01
 # early (a fraction of the largest impulse bound).
 FRICTION_SWEEPS = 50
 FRICTION_TOL = 1e-9
-# A simulated flange speed beyond this multiple of the reference's peak counts as an unstable loop.
-DIVERGENCE_FACTOR = 1e3
 
 _UPPER = np.triu_indices(7)
 
@@ -239,16 +237,7 @@ def simulate_cartesian_loop(model, spec, r, q0, gains, kinematics=default_kinema
     if r.ndim != 2 or r.shape[1] != 3 or spec.nc != 3:
         raise InputError('spec', f'the arm model runs a 3-channel Cartesian controller (nc {spec.nc}, '
                                  f'r {r.shape})')
-    every = 1
-    if spec.kind == 'pid':
-        spec = replace(spec, ts=model.ts)
-    else:
-        ratio = spec.ts / model.ts
-        every = int(round(ratio))
-        if every < 1 or abs(ratio - every) > 1e-9 * ratio:
-            raise InputError('spec.ts', f'{spec.ts} s is not a whole multiple of the arm model period '
-                                        f'{model.ts} s')
-    controller = make_controller(spec)
+    controller, every = runtime_controller(spec, model.ts)
     inverse = np.linalg.inv(model.M + model.ts * np.diag(model.damping))
     q, dq = np.array(q0, float), np.zeros(7)
     R0 = np.asarray(kinematics.forward_kinematics(q))[:3, :3].copy()

@@ -295,6 +295,21 @@ def _impedance_or_arx(data, arx):
     return impedance_plant(*fit, data.ts, friction_force=force, friction_speed=arx.friction_speed)
 
 
+def runtime_controller(spec, ts):
+    """(controller, every): ``spec`` as the runtime runs it against a model at period ``ts``.
+
+    A PID runs every period (its gains are rate-free, so at ts); an iFIR every ``every`` periods,
+    its own period over ts, which must be a whole multiple.
+    """
+    if spec.kind == 'pid':
+        return make_controller(replace(spec, ts=ts)), 1
+    ratio = spec.ts / ts
+    every = int(round(ratio))
+    if every < 1 or abs(ratio - every) > 1e-9 * ratio:
+        raise InputError('spec.ts', f'{spec.ts} s is not a whole multiple of the model period {ts} s')
+    return make_controller(spec), every
+
+
 def simulate_closed_loop(plant, spec, r):
     """Output of the loop e = r - y, u = C(e), plant ARX (after its correction), from rest.
 
@@ -314,16 +329,7 @@ def simulate_closed_loop(plant, spec, r):
     y : (N, nc) ndarray, or None when the loop diverges.
     """
     r = np.asarray(r, float)
-    every = 1
-    if spec.kind == 'pid':
-        spec = replace(spec, ts=plant.ts)
-    else:
-        ratio = spec.ts / plant.ts
-        every = int(round(ratio))
-        if every < 1 or abs(ratio - every) > 1e-9 * ratio:
-            raise InputError('spec.ts', f'{spec.ts} s is not a whole multiple of the plant model period '
-                                        f'{plant.ts} s')
-    controller = make_controller(spec)
+    controller, every = runtime_controller(spec, plant.ts)
     n, nc = r.shape
     na, nb = plant.na, plant.nb
     fir = plant.correction

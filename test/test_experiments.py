@@ -180,4 +180,5 @@ def test_the_prediction_plant_is_fitted_once_per_record(tmp_path, monkeypatch):
     _, _, again, _ = prepare_controllers(setup, str(tmp_path / 'b'), say=lambda line: None, cache=cache)
     assert len(fits) == 1
     monkeypatch.setattr(prediction, 'line_corrected_plant', fit)
-    assert training['predicted'] == again['predicted'] == predict(setup, data, specs)
+    assert (training['predicted'], training['prediction_model']) == predict(setup, data, specs)
+    assert again['predicted'] == training['predicted'] and training['prediction_model'] == 'channels'

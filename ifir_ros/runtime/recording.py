@@ -274,23 +274,29 @@ def read_probe_bag(path):
     try:
         with Reader(path) as reader:
             custom = _custom_data(path)
-            data = _read_topics(reader, store)
+            meta = json.loads(custom.get('ifir_meta', '{}'))
+            data = _read_topics(reader, store, joints=meta.get('space') == 'cartesian')
     except (ReaderError, OSError, KeyError, yaml.YAMLError) as exc:
         raise InputError('path', f'not a readable rosbag2 directory: {exc}') from None
     u, y = data[TOPICS['u']], data[TOPICS['y']]
     if len(u) != len(y):
         raise InputError(_field(TOPICS['u']), f'{len(u)} messages on probe/u but {len(y)} on probe/y')
-    meta = json.loads(custom.get('ifir_meta', '{}'))
     segments = np.array(json.loads(custom.get('ifir_segments', '[0]')), dtype=np.int64)
     ts = float(custom['ifir_ts']) if 'ifir_ts' in custom else _period(data['stamps'])
-    joints = {}
-    states, commands = data[TOPICS['joint_states']], data[TOPICS['commands']]
-    # As the .npz: a Cartesian record carries its joint record when every sample has its command.
-    if meta.get('space') == 'cartesian' and len(states) == len(commands) == len(u):
-        joints = {'q': np.vstack([s[0] for s in states]), 'dq': np.vstack([s[1] for s in states]),
-                  'tau_cmd': np.vstack(commands)}
     return ProbeData(u=np.vstack(u), y=np.vstack(y), ts=ts,
-                     segments=segments[segments < len(u)], meta=meta, **joints)
+                     segments=segments[segments < len(u)], meta=meta, **_joint_record(data, len(u)))
+
+
+def _joint_record(data, n):
+    """q, dq and tau_cmd from the bag's joint states and commands, as the .npz holds them: when
+    every one of the n samples has its state and command for the 7 joints; else none."""
+    states, commands = data[TOPICS['joint_states']], data[TOPICS['commands']]
+    if not len(states) == len(commands) == n:
+        return {}
+    record = {'q': [s[0] for s in states], 'dq': [s[1] for s in states], 'tau_cmd': commands}
+    if any(len(v) != 7 for values in record.values() for v in values):
+        return {}
+    return {key: np.vstack(values) for key, values in record.items()}
 
 
 def _custom_data(path):
@@ -299,7 +305,9 @@ def _custom_data(path):
     return dict(info.get('custom_data') or {})
 
 
-def _read_topics(reader, store):
+def _read_topics(reader, store, joints=False):
+    """The bag's probe/u and probe/y, with their stamps, and with ``joints`` its joint states
+    (position, velocity) and torque commands."""
     topics = {c.topic for c in reader.connections}
     for name in (TOPICS['u'], TOPICS['y']):
         if name not in topics and _LEGACY[name] not in topics:
@@ -307,8 +315,9 @@ def _read_topics(reader, store):
     out = {TOPICS['u']: [], TOPICS['y']: [], TOPICS['joint_states']: [], TOPICS['commands']: [],
            'stamps': []}
     wanted = {TOPICS['u']: TOPICS['u'], TOPICS['y']: TOPICS['y'],
-              _LEGACY[TOPICS['u']]: TOPICS['u'], _LEGACY[TOPICS['y']]: TOPICS['y'],
-              TOPICS['joint_states']: TOPICS['joint_states'], TOPICS['commands']: TOPICS['commands']}
+              _LEGACY[TOPICS['u']]: TOPICS['u'], _LEGACY[TOPICS['y']]: TOPICS['y']}
+    if joints:
+        wanted.update({TOPICS[key]: TOPICS[key] for key in ('joint_states', 'commands')})
     conns = [c for c in reader.connections if c.topic in wanted]
     for conn, stamp, raw in reader.messages(connections=conns):
         name = wanted[conn.topic]

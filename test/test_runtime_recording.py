@@ -67,6 +67,14 @@ def test_cartesian_record_carries_its_joint_record_in_bag_and_npz(tmp_path):
     rec.close()
     assert not read_probe_bag(tmp_path / 'uncommanded').has_joint_record
     assert not load_probe_data(tmp_path / 'uncommanded' / 'probe.npz').has_joint_record
+    rec = ProbeRecorder(tmp_path / 'gripper')                 # states with two finger joints more
+    rec.set_meta({'space': 'cartesian'})
+    for k in range(1500):
+        rec.add(t[k], u[k], y[k], np.r_[q[k], 0.0, 0.0], np.r_[dq[k], 0.0, 0.0], np.r_[tau[k], 0, 0],
+                command=command[k])
+    rec.close()
+    for data in (read_probe_bag(tmp_path / 'gripper'), load_probe_data(tmp_path / 'gripper' / 'probe.npz')):
+        assert not data.has_joint_record and len(data.u) == 1500    # still read, without it
 
 
 def test_bag_names_qos_and_real_times_read_back_by_rosbags(tmp_path):

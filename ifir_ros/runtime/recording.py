@@ -97,7 +97,8 @@ class ProbeRecorder:
         self._topic_meta = None
         self._counts = {topic: 0 for topic in TOPICS.values()}
         self._u, self._y = [], []
-        # (q, dq, command) per flushed sample while every one had its command: the .npz's joint record
+        # (q, dq, command) per flushed sample while every one had its command for 7 joints: the
+        # .npz's joint record
         self._joints = []
         self._segments = []
         self.meta = {}
@@ -151,8 +152,8 @@ class ProbeRecorder:
         for _, u, y, q, dq, _tau, command in self._chunk:
             self._u.append(u)
             self._y.append(y)
-            if command is None:
-                self._joints = None      # a sample without its command: no joint record
+            if command is None or not len(q) == len(dq) == len(command) == 7:
+                self._joints = None      # a sample without its command or 7 joints: no joint record
             elif self._joints is not None:
                 self._joints.append((q, dq, command))
         self._chunk = []

@@ -382,12 +382,19 @@ def predict_nrmse(plant, specs, references, model):
     -------
     dict profile -> {name: NRMSE or None (the loop diverged)}
     """
+    return loop_nrmse(lambda spec, r: simulate_closed_loop(plant, spec, r), specs, references, model,
+                      plant.ts)
+
+
+def loop_nrmse(loop, specs, references, model, ts):
+    """``predict_nrmse`` for any model: ``loop(spec, r)`` gives the output at ``ts``, or None when
+    the loop diverges (``arm_model.simulate_cartesian_loop`` is the other one)."""
     out = {}
     for profile, r in references.items():
-        target = model.simulate(r, plant.ts)
+        target = model.simulate(r, ts)
         out[profile] = {}
         for name, spec in specs.items():
-            y = simulate_closed_loop(plant, spec, r)
+            y = loop(spec, r)
             out[profile][name] = None if y is None else float(nrmse(y, target))
     return out
 

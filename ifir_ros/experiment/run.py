@@ -340,14 +340,8 @@ def predict(setup, data, specs, plant=None):
     if arm is None:
         return prediction.predict_nrmse(plant, specs, references, setup.model), 'channels'
     model, q0, gains = arm
-    out = {}
-    for profile, r in references.items():
-        target = setup.model.simulate(r, ts)
-        out[profile] = {}
-        for name, spec in specs.items():
-            y = arm_model.simulate_cartesian_loop(model, spec, r, q0, gains)
-            out[profile][name] = None if y is None else float(nrmse(y, target))
-    return out, 'arm'
+    return prediction.loop_nrmse(lambda spec, r: arm_model.simulate_cartesian_loop(model, spec, r, q0, gains),
+                                 specs, references, setup.model, ts), 'arm'
 
 
 def prediction_arm(setup, data):

@@ -50,6 +50,8 @@ DELAYS = range(0, 13)
 # little inertia), and least squares leaves such directions near zero or negative, where the
 # simulated arm would have no mass.
 MASS_FLOOR = 0.01
+# Samples per block of the regressor (7 x 42 values each, 24 MB a block).
+ROW_BLOCK = 10000
 # Sweeps of projected Gauss-Seidel for the friction impulses, and the tolerance that ends them
 # early (a fraction of the largest impulse bound).
 FRICTION_SWEEPS = 50
@@ -137,27 +139,36 @@ def _normal_equations(data, corner, delays):
         if b - a <= skip + 1:
             continue
         dq = data.dq[a:b]
-        vel = signal.lfilter(*low, dq, axis=0)[skip:]
-        acc = signal.lfilter(*slope, dq, axis=0)[skip:]
-        sgn = signal.lfilter(*low, np.sign(dq), axis=0)[skip:]
+        vel = signal.lfilter(*low, dq, axis=0)
+        acc = signal.lfilter(*slope, dq, axis=0)
+        sgn = signal.lfilter(*low, np.sign(dq), axis=0)
         tau = signal.lfilter(*low, data.tau_cmd[a:b], axis=0)
-        phi = np.zeros((vel.shape[0], 7, 42))
-        for c, (i, j) in enumerate(zip(*_UPPER)):
-            phi[:, i, c] += acc[:, j]
-            if i != j:
-                phi[:, j, c] += acc[:, i]
-        joints = np.arange(7)
-        phi[:, joints, 28 + joints] = vel
-        phi[:, joints, 35 + joints] = sgn
-        phi = phi.reshape(-1, 42)
-        gram += phi.T @ phi
-        for n, k in enumerate(delays):
-            # The velocity's change up to sample t is the torque applied over the period before it:
-            # the command of sample t - 1 - k, with a delay of k.
-            target = tau[skip - k - 1:len(tau) - k - 1].reshape(-1)
-            moments[n] += phi.T @ target
-            energy[n] += target @ target
+        # The regressor is 7 x 42 values per sample: built a block of rows at a time, so a long
+        # record's memory stays that of its filtered signals.
+        for t0 in range(skip, b - a, ROW_BLOCK):
+            rows = slice(t0, min(t0 + ROW_BLOCK, b - a))
+            phi = _regressor(acc[rows], vel[rows], sgn[rows])
+            gram += phi.T @ phi
+            for n, k in enumerate(delays):
+                # The velocity's change up to sample t is the torque applied over the period
+                # before it: the command of sample t - 1 - k, with a delay of k.
+                target = tau[rows.start - k - 1:rows.stop - k - 1].reshape(-1)
+                moments[n] += phi.T @ target
+                energy[n] += target @ target
     return gram, moments, energy
+
+
+def _regressor(acc, vel, sgn):
+    """(7 N, 42) rows of M q'' + D q' + F_c sgn(q') for N samples: M's 28 upper entries, D, F_c."""
+    phi = np.zeros((acc.shape[0], 7, 42))
+    for c, (i, j) in enumerate(zip(*_UPPER)):
+        phi[:, i, c] += acc[:, j]
+        if i != j:
+            phi[:, j, c] += acc[:, i]
+    joints = np.arange(7)
+    phi[:, joints, 28 + joints] = vel
+    phi[:, joints, 35 + joints] = sgn
+    return phi.reshape(-1, 42)
 
 
 def _mass_floor(M):

@@ -97,8 +97,8 @@ class ProbeRecorder:
         self._topic_meta = None
         self._counts = {topic: 0 for topic in TOPICS.values()}
         self._u, self._y = [], []
-        # (q, dq, command) per flushed sample while every one had its command for 7 joints: the
-        # .npz's joint record
+        # [q, dq, command] (21,) per flushed sample while every one had its command for 7 joints:
+        # the .npz's joint record. Not kept once the meta names another space than Cartesian.
         self._joints = []
         self._segments = []
         self.meta = {}
@@ -154,8 +154,8 @@ class ProbeRecorder:
             self._y.append(y)
             if command is None or not len(q) == len(dq) == len(command) == 7:
                 self._joints = None      # a sample without its command or 7 joints: no joint record
-            elif self._joints is not None:
-                self._joints.append((q, dq, command))
+            elif self._joints is not None and self.meta.get('space', 'cartesian') == 'cartesian':
+                self._joints.append(np.concatenate([q, dq, command]))
         self._chunk = []
         self._chunk_t0 = None
         self._write_metadata()
@@ -238,8 +238,9 @@ class ProbeRecorder:
         u, y = np.vstack(self._u), np.vstack(self._y)
         segments = np.array([s for s in (self._segments or [0]) if s < len(u)], dtype=np.int64)
         joints = {}
-        if self._joints and self.meta.get('space') == 'cartesian':
-            joints = dict(zip(('q', 'dq', 'tau_cmd'), (np.vstack(x) for x in zip(*self._joints))))
+        if self._joints and len(self._joints) == len(u) and self.meta.get('space') == 'cartesian':
+            q, dq, command = np.split(np.vstack(self._joints), 3, axis=1)
+            joints = {'q': q, 'dq': dq, 'tau_cmd': command}
         save_probe_data(self.npz_path, ProbeData(u=u, y=y, ts=self.ts, segments=segments,
                                                  meta=self.meta, **joints))
 

@@ -1,6 +1,8 @@
 """The prediction's arm model: identified against arms simulated by independent means, its friction
 step against the Coulomb law, its Cartesian loop against the flange's mass, and on the simulated FR3
 against MuJoCo's mass matrix."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -214,9 +216,9 @@ def test_the_experiment_predicts_a_cartesian_record_on_its_arm_model():
     M = _coupled_mass()
     truth = ArmModel(M=M, damping=np.full(7, 0.5), friction=np.full(7, 0.3), delay=2, ts=TS)
     inverse = np.linalg.inv(M + TS * np.diag(truth.damping))
-    data = _record(lambda dq, tau: step_arm(truth, dq, tau, inverse), 12000, delay=2)
     rng = np.random.default_rng(8)
-    data.u, data.y = rng.normal(size=(12000, 3)), rng.normal(scale=0.01, size=(12000, 3))
+    data = replace(_record(lambda dq, tau: step_arm(truth, dq, tau, inverse), 12000, delay=2),
+                   u=rng.normal(size=(12000, 3)), y=rng.normal(scale=0.01, size=(12000, 3)))
     specs = {'pid': _pid(40.0, 600.0)}
     values, model = predict(setup, data, specs)
     assert model == 'arm' and set(values) == {'random', 'trapezoid'}

@@ -230,3 +230,112 @@ def test_the_experiment_predicts_a_cartesian_record_on_its_arm_model():
     assert values['trapezoid']['pid'] == pytest.approx(nrmse(y, setup.model.simulate(r, TS)), rel=1e-12)
     bare = ProbeData(u=data.u, y=data.y, ts=TS, segments=data.segments, meta=data.meta)
     assert predict(setup, bare, specs)[1] == 'channels'
+
+
+@pytest.fixture(scope='module')
+def coupled_record():
+    """The joint record of a coupled arm with friction and its model, as the experiment's test."""
+    truth = ArmModel(M=_coupled_mass(), damping=np.full(7, 0.5), friction=np.full(7, 0.3), delay=2,
+                     ts=TS)
+    inverse = np.linalg.inv(truth.M + TS * np.diag(truth.damping))
+    return _record(lambda dq, tau: step_arm(truth, dq, tau, inverse), 12000, delay=2), truth
+
+
+def _cut(data, n):
+    return ProbeData(u=data.u[:n], y=data.y[:n], ts=TS, q=data.q[:n], dq=data.dq[:n],
+                     tau_cmd=data.tau_cmd[:n])
+
+
+def _one_joint_moves(data):
+    dq = data.dq.copy()
+    dq[:, 1:] = np.random.default_rng(3).normal(scale=5e-4, size=dq[:, 1:].shape)   # sensor noise
+    return replace(data, dq=dq)
+
+
+def _rest_with_noise(data):
+    return replace(data, dq=np.random.default_rng(4).normal(scale=5e-4, size=data.dq.shape))
+
+
+DEGENERATE = {
+    'at rest': (lambda d: replace(d, dq=np.zeros_like(d.dq)), {}, 'dq'),
+    'at rest, dq sensor noise': (_rest_with_noise, {}, 'tau_cmd'),
+    '2 samples': (lambda d: _cut(d, 2), {}, 'dq'),
+    '100 samples': (lambda d: _cut(d, 100), {}, 'dq'),
+    'zero command': (lambda d: replace(d, tau_cmd=np.zeros_like(d.tau_cmd)), {}, 'tau_cmd'),
+    '20-sample segments': (lambda d: replace(d, segments=np.arange(0, d.n, 20)), {}, 'segments'),
+    'segments shorter than the delays': (lambda d: replace(d, segments=np.arange(0, d.n, 300)),
+                                         {'delays': range(500)}, 'segments'),
+    'one joint moves': (_one_joint_moves, {}, 'dq'),
+    'constant velocity': (lambda d: replace(d, dq=np.full_like(d.dq, 0.1)), {}, 'dq'),
+    'command against the motion': (lambda d: replace(d, tau_cmd=-d.tau_cmd), {}, 'tau_cmd'),
+    'negative delay': (lambda d: d, {'delays': [-1, 0, 1]}, 'delays'),
+}
+
+
+@pytest.mark.parametrize('case', list(DEGENERATE))
+def test_a_record_that_cannot_identify_the_arm_is_refused_by_name(coupled_record, case):
+    """Each of these records leaves M all zero, negative or unidentified in most directions: the
+    refusal names the field, where numpy's solve would raise on the model or the loop diverge."""
+    alter, options, field = DEGENERATE[case]
+    with pytest.raises(InputError) as exc:
+        identify_arm(alter(coupled_record[0]), **options)
+    assert exc.value.field == field and '\n' not in str(exc.value)
+
+
+@pytest.mark.parametrize('dq_scale, tau_scale', [(1e200, 1.0), (1.0, 1e200), (1e200, 1e200),
+                                                 (1e-200, 1.0)])
+def test_identification_follows_a_change_of_units(coupled_record, dq_scale, tau_scale):
+    """dq a times and the command b times the record's: the same arm in other units, so M and D
+    come out b / a times, F_c b times, the delay the same, and the loop on it runs finite."""
+    data, _ = coupled_record
+    base = identify_arm(data)
+    scaled = identify_arm(replace(data, dq=data.dq * dq_scale, tau_cmd=data.tau_cmd * tau_scale))
+    ratio = tau_scale / dq_scale
+    np.testing.assert_allclose(scaled.M / ratio, base.M, rtol=1e-6, atol=1e-9 * np.abs(base.M).max())
+    np.testing.assert_allclose(scaled.damping / ratio, base.damping, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(scaled.friction / tau_scale, base.friction, rtol=1e-6, atol=1e-9)
+    assert scaled.delay == base.delay
+    assert np.linalg.eigvalsh(scaled.M)[0] > 0.0
+    out = step_arm(scaled, data.dq[500] * dq_scale, data.tau_cmd[500] * tau_scale)
+    np.testing.assert_allclose(out / dq_scale, step_arm(base, data.dq[500], data.tau_cmd[500]),
+                               rtol=1e-6, atol=1e-12)
+
+
+def test_an_identified_mass_matrix_is_positive_definite_and_near_the_truth(coupled_record):
+    data, truth = coupled_record
+    model = identify_arm(data)
+    np.linalg.cholesky(model.M)
+    np.testing.assert_allclose(model.M, model.M.T)
+    assert np.abs(model.M - truth.M).max() < 0.05 * np.abs(truth.M).max()
+
+
+def test_a_model_without_mass_is_refused_by_the_step_and_the_loop():
+    """An all-zero mass matrix, as a record at rest gave: a named refusal, not numpy's singular solve."""
+    massless = ArmModel(M=np.zeros((7, 7)), damping=np.zeros(7), friction=np.zeros(7), delay=0, ts=TS)
+    with pytest.raises(InputError) as exc:
+        step_arm(massless, np.zeros(7), np.ones(7))
+    assert exc.value.field == 'M'
+    with pytest.raises(InputError) as exc:
+        simulate_cartesian_loop(massless, _pid(40.0, 600.0), np.ones((10, 3)), Q0, NO_TASK)
+    assert exc.value.field == 'M'
+
+
+def test_the_experiment_predicts_an_unidentifiable_record_on_the_channels(coupled_record):
+    """A Cartesian record at rest: the arm model refuses it, and the prediction falls back to the
+    channel model by name, in training.json's notes and the report."""
+    from ifir_ros.experiment.report import prediction_lines
+    from ifir_ros.experiment.run import load_setup, predict
+    setup = load_setup('cartesian_mimo_offset')
+    rng = np.random.default_rng(8)
+    data = replace(coupled_record[0], u=rng.normal(size=(12000, 3)),
+                   y=rng.normal(scale=0.01, size=(12000, 3)))
+    at_rest = replace(data, dq=np.zeros_like(data.dq))
+    notes = {}
+    values, model = predict(setup, at_rest, {'pid': _pid(40.0, 600.0)}, notes=notes)
+    assert model == 'channels' and set(values) == {'random', 'trapezoid'}
+    assert notes['prediction_fallback'] == ('arm model refused: dq: the record is at rest (dq is zero '
+                                            'throughout)')
+    res = {'prediction_model': model, 'prediction_fallback': notes['prediction_fallback'], 'rows': []}
+    assert notes['prediction_fallback'] in '\n'.join(prediction_lines(res, setup))
+    assert predict(setup, data, {'pid': _pid(40.0, 600.0)}, notes=notes)[1] == 'arm'
+    assert 'prediction_fallback' not in notes

@@ -17,7 +17,11 @@ acceleration without differentiating noise::
 M is the joint-space mass matrix at the probe's pose (symmetric, its 28 entries free), D the viscous
 and F_c the Coulomb friction of each joint, and T the torque path's delay with its filters, in whole
 ticks (the delay of least residual on a grid). Gravity is the robot's own compensation, and Coriolis
-terms are second order at the probe's speeds.
+terms are second order at the probe's speeds. A record that cannot identify it (at rest, without a
+command, with segments shorter than the filter's transient and the delays, exciting too few joint
+directions, or whose motion does not follow its command) is refused by name rather than given a mass
+matrix that is zero or singular; dq and the command are scaled to unit peak first, so that any
+finite record's squares stay within the floats.
 
 ``simulate_cartesian_loop`` runs a trained controller on it with the controller node's Cartesian
 law and timing; each step is exact for the friction as a set-valued force (a joint at rest stays
@@ -34,7 +38,7 @@ from .gram import segment_starts
 from .pose_task import pose_task_torque
 from .prediction import DIVERGENCE_FACTOR, runtime_controller
 
-__all__ = ['ArmModel', 'identify_arm', 'step_arm', 'simulate_cartesian_loop']
+__all__ = ['ArmModel', 'identify_arm', 'step_arm', 'step_inverse', 'simulate_cartesian_loop']
 
 # Corner of the state-variable filter L(s) = a^2 / (s + a)^2 [rad/s]: 10 Hz, above the Cartesian
 # loops' crossover (the mass matters there) and below the torque loop and velocity filter (200 Hz),
@@ -50,6 +54,17 @@ DELAYS = range(0, 13)
 # little inertia), and least squares leaves such directions near zero or negative, where the
 # simulated arm would have no mass.
 MASS_FLOOR = 0.01
+# A record identifies the arm when its motion accelerates the joints in at least EXCITED_DIRECTIONS
+# independent directions, each with at least EXCITATION of the strongest direction's energy, and the
+# identified model explains at least EXPLAINED of the filtered command's energy. A Cartesian probe of
+# the simulated FR3 (cartesian_mimo_mr1, 30 s without payload and the full 60 s) excites five
+# directions above 0.04 and two at 1e-3 and 2e-3 (joint 7 and the null space), and its model
+# explains 0.977-0.978; one joint moving among six whose dq is sensor noise (5e-4 rad/s) excites one
+# direction (the rest at 5e-6), and a record at rest whose dq is that noise explains 0.0075-0.010.
+# Three directions are those J_v^T F drives.
+EXCITED_DIRECTIONS = 3
+EXCITATION = 1e-4
+EXPLAINED = 0.5
 # Samples per block of the regressor (7 x 42 values each, 24 MB a block).
 ROW_BLOCK = 10000
 # Sweeps of projected Gauss-Seidel for the friction impulses, and the tolerance that ends them
@@ -98,51 +113,153 @@ def identify_arm(data, corner=FILTER_CORNER, delays=DELAYS):
     Returns
     -------
     ArmModel or None
+
+    Raises
+    ------
+    InputError
+        When the record cannot identify the arm: its segments too short for the filter's transient
+        and the delay grid, at rest, without a command, exciting too few joint directions, or with
+        a command its motion does not follow (the model would have no mass to simulate).
     """
     if not data.has_joint_record:
         return None
     if data.dq.shape[1] != 7:
         raise InputError('dq', f'the arm model needs 7 joints, the record has {data.dq.shape[1]}')
-    delays = list(delays)
-    gram, moments, energy = _normal_equations(data, corner, delays)
+    delays = _delay_grid(delays)
+    if not (np.isfinite(corner) and 0.0 < corner < np.pi / data.ts):
+        raise InputError('corner', f'{corner!r} rad/s is not within (0, pi / ts)')
+    skip = _settle_samples(data.ts, delays)
+    spans = _usable_segments(data, skip)
+    # Both sides scaled to unit peak, so that no square of a record's value can overflow or
+    # underflow; _arm_model scales theta back.
+    dq_scale, tau_scale = _peak(data.dq, spans, 'dq'), _peak(data.tau_cmd, spans, 'tau_cmd')
+    gram, moments, energy, excitation = _normal_equations(data, corner, delays, spans, skip,
+                                                          dq_scale, tau_scale)
+    _check_excitation(excitation)
+    cost, k, theta = _best_delay(gram, moments, energy, delays)
+    _check_explained(cost, energy[delays.index(k)])
+    return _arm_model(theta, k, data.ts, tau_scale / dq_scale, tau_scale)
+
+
+def _delay_grid(delays):
+    """The delays as a non-empty list of whole ticks >= 0."""
+    out = list(delays)
+    whole = all(isinstance(k, (int, np.integer)) and not isinstance(k, bool) and k >= 0 for k in out)
+    if not out or not whole:
+        raise InputError('delays', f'expected a non-empty list of whole ticks >= 0, got {out!r}')
+    return [int(k) for k in out]
+
+
+def _settle_samples(ts, delays):
+    """Samples skipped at a segment's start: the filter's transient, and the longest delay's past."""
+    return max(int(np.ceil(FILTER_SETTLE / ts)), max(delays) + 1)
+
+
+def _usable_segments(data, skip):
+    """(start, end) of each segment longer than ``skip`` + 1 samples; refuses a record without
+    one, or with no more equations than the 42 unknowns."""
+    starts = segment_starts(data.segments, data.n)
+    spans = [(a, b) for a, b in zip(starts, list(starts[1:]) + [data.n]) if b - a > skip + 1]
+    field = 'segments' if len(starts) > 1 else 'dq'
+    longest = max(b - a for a, b in zip(starts, list(starts[1:]) + [data.n]))
+    if not spans:
+        raise InputError(field, f'no segment is longer than {skip + 1} samples (the longest holds '
+                                f'{longest}): each skips {skip}, the state-variable filter\'s '
+                                f'transient and the past of the longest delay tried')
+    rows = 7 * sum(b - a - skip for a, b in spans)
+    if rows <= 42:
+        raise InputError(field, f'{rows} equations after the filter settles: the least squares needs '
+                                f'more than its 42 unknowns')
+    return spans
+
+
+def _peak(x, spans, field):
+    """The largest |x| over the segments the regression uses; refuses a record without it."""
+    peak = max(float(np.max(np.abs(x[a:b]))) for a, b in spans)
+    if peak == 0.0:
+        raise InputError(field, 'the record is at rest (dq is zero throughout)' if field == 'dq' else
+                         'the command is zero throughout: nothing drives the arm')
+    return peak
+
+
+def _check_excitation(excitation):
+    """Refuses a motion that accelerates the joints in fewer than EXCITED_DIRECTIONS directions."""
+    lam = np.linalg.eigvalsh(excitation)
+    excited = int(np.sum(lam > EXCITATION * lam[-1]))
+    if lam[-1] <= 0.0 or excited < EXCITED_DIRECTIONS:
+        raise InputError('dq', f'the motion accelerates the joints in {excited} independent '
+                               f'direction(s), the mass matrix needs at least {EXCITED_DIRECTIONS} '
+                               f'(each above {EXCITATION:g} of the strongest)')
+
+
+def _best_delay(gram, moments, energy, delays):
+    """(residual, delay, theta) of the delay of least residual."""
     best = None
     for k, b, yy in zip(delays, moments, energy):
         theta = np.linalg.lstsq(gram, b, rcond=None)[0]
         cost = yy - 2 * theta @ b + theta @ gram @ theta
         if best is None or cost < best[0]:
             best = (cost, k, theta)
-    _, k, theta = best
+    return best
+
+
+def _check_explained(cost, energy):
+    """Refuses a model that explains less than EXPLAINED of the filtered command's energy."""
+    explained = 1.0 - cost / energy if energy > 0.0 else 0.0
+    if not explained >= EXPLAINED:
+        raise InputError('tau_cmd', f'the motion does not follow the command: the arm model explains '
+                                    f'{100 * explained:.1f} % of its energy, at least '
+                                    f'{100 * EXPLAINED:g} % identifies the arm')
+
+
+def _arm_model(theta, delay, ts, rate_scale, tau_scale):
+    """The ArmModel of the scaled least-squares solution, refused when it leaves the floats or its
+    mass matrix has no positive eigenvalue for the floor to hold the others to.
+
+    ``theta`` solves the model with dq and the command divided by their peaks: M and D come back
+    multiplied by ``rate_scale`` (the command's peak over dq's), F_c by ``tau_scale``.
+    """
     M = np.zeros((7, 7))
     M[_UPPER] = theta[:28]
-    M = M + np.triu(M, 1).T
-    return ArmModel(M=_mass_floor(M), damping=np.maximum(theta[28:35], 0.0),
-                    friction=np.maximum(theta[35:42], 0.0), delay=int(k), ts=float(data.ts))
+    M = (M + np.triu(M, 1).T) * rate_scale
+    damping = np.maximum(theta[28:35], 0.0) * rate_scale
+    friction = np.maximum(theta[35:42], 0.0) * tau_scale
+    if not all(np.all(np.isfinite(v)) for v in (M, damping, friction)):
+        raise InputError('dq', f'the command is {rate_scale:.3g} times the motion: the arm model '
+                               f'leaves the float range')
+    M = _mass_floor(M)
+    try:
+        np.linalg.cholesky(M)
+    except np.linalg.LinAlgError:
+        raise InputError('tau_cmd', 'the command does not accelerate the arm: the identified mass '
+                                    'matrix has no positive eigenvalue') from None
+    return ArmModel(M=M, damping=damping, friction=friction, delay=int(delay), ts=float(ts))
 
 
-def _normal_equations(data, corner, delays):
-    """Phi^T Phi, and Phi^T y and y^T y per delay, of the filtered inverse dynamic model.
+def _normal_equations(data, corner, delays, spans, skip, dq_scale=1.0, tau_scale=1.0):
+    """Phi^T Phi, and Phi^T y and y^T y per delay, of the filtered inverse dynamic model, and the
+    filtered acceleration's covariance.
 
     The regressor Phi holds, per sample and joint i, the filtered acceleration in M's row i, the
     filtered velocity and sign of joint i; the target is joint i's filtered command k + 1 ticks
-    earlier.
-    Summed segment by segment, so no regression crosses a segment boundary.
+    earlier. dq is divided by ``dq_scale`` and the command by ``tau_scale``.
+    Summed segment by segment (``spans``: start, end), each from its ``skip``-th sample on, so no
+    regression crosses a segment boundary.
     """
     ts = data.ts
     low = signal.bilinear([corner ** 2], [1.0, 2 * corner, corner ** 2], 1 / ts)
     slope = signal.bilinear([corner ** 2, 0.0], [1.0, 2 * corner, corner ** 2], 1 / ts)
-    skip = max(int(np.ceil(FILTER_SETTLE / ts)), max(delays) + 1)
     gram = np.zeros((42, 42))
     moments = np.zeros((len(delays), 42))
     energy = np.zeros(len(delays))
-    starts = segment_starts(data.segments, data.n)
-    for a, b in zip(starts, list(starts[1:]) + [data.n]):
-        if b - a <= skip + 1:
-            continue
-        dq = data.dq[a:b]
+    excitation = np.zeros((7, 7))
+    for a, b in spans:
+        dq = data.dq[a:b] / dq_scale
         vel = signal.lfilter(*low, dq, axis=0)
         acc = signal.lfilter(*slope, dq, axis=0)
         sgn = signal.lfilter(*low, np.sign(dq), axis=0)
-        tau = signal.lfilter(*low, data.tau_cmd[a:b], axis=0)
+        tau = signal.lfilter(*low, data.tau_cmd[a:b] / tau_scale, axis=0)
+        excitation += acc[skip:].T @ acc[skip:]
         # The regressor is 7 x 42 values per sample: built a block of rows at a time, so a long
         # record's memory stays that of its filtered signals.
         for t0 in range(skip, b - a, ROW_BLOCK):
@@ -155,7 +272,7 @@ def _normal_equations(data, corner, delays):
                 target = tau[rows.start - k - 1:rows.stop - k - 1].reshape(-1)
                 moments[n] += phi.T @ target
                 energy[n] += target @ target
-    return gram, moments, energy
+    return gram, moments, energy, excitation
 
 
 def _regressor(acc, vel, sgn):
@@ -183,9 +300,10 @@ def step_arm(model, dq, tau, inverse=None):
 
     Implicit in the damping: (M + ts D) dq+ = M dq + ts (tau - f), with the friction impulse
     p = ts f bounded by |p_i| <= ts F_c,i and opposing dq+_i wherever dq+_i is not zero, found by
-    projected Gauss-Seidel. ``inverse`` is (M + ts D)^-1 when the caller holds it.
+    projected Gauss-Seidel. ``inverse`` is (M + ts D)^-1 when the caller holds it (``step_inverse``,
+    which refuses a model whose M + ts D is not positive definite).
     """
-    W = np.linalg.inv(model.M + model.ts * np.diag(model.damping)) if inverse is None else inverse
+    W = step_inverse(model) if inverse is None else inverse
     free = W @ (model.M @ dq + model.ts * tau)
     cap = model.ts * model.friction
     # Sliding on every joint with the free motion's signs is the common case: accept it when the
@@ -209,14 +327,44 @@ def step_arm(model, dq, tau, inverse=None):
     # that stops them solved for directly rather than left at the iteration's tolerance.
     held = np.abs(p) < cap * (1.0 - 1e-9)
     if np.any(held):
-        sliding = ~held
-        exact = np.linalg.solve(W[np.ix_(held, held)], free[held] - W[np.ix_(held, sliding)] @ p[sliding])
-        if np.all(np.abs(exact) <= cap[held]):
+        exact = _held_impulse(W, free, p, held)
+        if exact is not None and np.all(np.abs(exact) <= cap[held]):
             p[held] = exact
             out = free - W @ p
             out[held] = 0.0
             return out
     return free - W @ p
+
+
+def step_inverse(model):
+    """(M + ts D)^-1 of ``model``, which step_arm applies every period.
+
+    Raises
+    ------
+    InputError
+        When M + ts D is not symmetric positive definite (``identify_arm`` never returns such a
+        model; one built by hand may be).
+    """
+    A = model.M + model.ts * np.diag(model.damping)
+    try:
+        np.linalg.cholesky((A + A.T) / 2)
+    except np.linalg.LinAlgError:
+        raise InputError('M', 'M + ts D is not positive definite: the arm would have no mass in '
+                              'some direction') from None
+    return np.linalg.inv(A)
+
+
+def _held_impulse(W, free, p, held):
+    """The impulses that hold the ``held`` joints exactly at rest, or None when the solve is singular.
+
+    W is positive definite, and so is its principal block; a block that rounding leaves singular
+    keeps the iteration's impulses.
+    """
+    sliding = ~held
+    try:
+        return np.linalg.solve(W[np.ix_(held, held)], free[held] - W[np.ix_(held, sliding)] @ p[sliding])
+    except np.linalg.LinAlgError:
+        return None
 
 
 def simulate_cartesian_loop(model, spec, r, q0, gains, kinematics=default_kinematics):
@@ -249,7 +397,7 @@ def simulate_cartesian_loop(model, spec, r, q0, gains, kinematics=default_kinema
         raise InputError('spec', f'the arm model runs a 3-channel Cartesian controller (nc {spec.nc}, '
                                  f'r {r.shape})')
     controller, every = runtime_controller(spec, model.ts)
-    inverse = np.linalg.inv(model.M + model.ts * np.diag(model.damping))
+    inverse = step_inverse(model)
     q, dq = np.array(q0, float), np.zeros(7)
     R0 = np.asarray(kinematics.forward_kinematics(q))[:3, :3].copy()
     pending = np.zeros((model.delay + 1, 7))       # ring of the commands on their way

@@ -243,3 +243,101 @@ def test_pid_validation(tmp_path):
     p.write_text(yaml.safe_dump(doc))
     with pytest.raises(InputError, match='kd'):
         load_controller(p)
+
+
+# -- controller files are read only from regular files, and only up to the size bound ----------
+def _returns_within(seconds, fn, *args):
+    """What ``fn(*args)`` returns or raises, or an AssertionError when it is still blocked after
+    ``seconds`` (a reader waiting on a FIFO)."""
+    import threading
+    out = {}
+
+    def run():
+        try:
+            out['value'] = fn(*args)
+        except BaseException as exc:  # noqa: BLE001 - handed to the test
+            out['error'] = exc
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(seconds)
+    return thread, out
+
+
+@pytest.mark.parametrize('kind', ['fifo', 'dev_zero', 'directory'])
+def test_controller_reader_refuses_non_regular_files_at_once(tmp_path, kind):
+    from ifir_ros.interface.controller_file import check_controller_path
+    path = {'fifo': tmp_path / 'c.yaml', 'dev_zero': '/dev/zero', 'directory': tmp_path}[kind]
+    if kind == 'fifo':
+        os.mkfifo(path)
+    thread, out = _returns_within(5.0, load_controller, path)
+    if thread.is_alive():   # blocked on a FIFO without writer: release it before failing
+        os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
+        thread.join(5.0)
+        pytest.fail(f'load_controller({path}) still blocked after 5 s')
+    error = out.get('error')
+    assert isinstance(error, InputError) and error.field == 'controller', out
+    assert 'not a regular file' in error.message and str(path) in error.message, error
+    # The same verdict without opening it (what the controller node asks at a parameter set).
+    with pytest.raises(InputError, match='not a regular file') as exc:
+        check_controller_path(path, 'controller_file')
+    assert exc.value.field == 'controller_file'
+
+
+def test_controller_reader_bounds_what_it_reads(tmp_path, monkeypatch):
+    from ifir_ros.interface import controller_file
+    p = tmp_path / 'c.yaml'
+    p.write_text(yaml.safe_dump(_doc()))
+    size = p.stat().st_size
+    monkeypatch.setattr(controller_file, 'MAX_FILE_BYTES', size)
+    assert load_controller(p).order == 4                  # at the bound: read
+    monkeypatch.setattr(controller_file, 'MAX_FILE_BYTES', size - 1)
+    for check in (load_controller, controller_file.check_controller_path):
+        with pytest.raises(InputError, match=f'{size} bytes') as exc:
+            check(p)
+        assert exc.value.field == 'controller'
+    # A regular file whose reported size is 0 but which holds more (a /proc file): the read
+    # itself stops at the bound instead of trusting the size.
+    status = '/proc/self/status'
+    assert os.path.getsize(status) == 0 and len(open(status, 'rb').read()) > 64
+    monkeypatch.setattr(controller_file, 'MAX_FILE_BYTES', 64)
+    with pytest.raises(InputError, match='more than 64 bytes') as exc:
+        load_controller(status)
+    assert exc.value.field == 'controller'
+
+
+def test_update_message_decoding_matches_rclpy_and_is_bounded(monkeypatch):
+    serialization = pytest.importorskip('rclpy.serialization')
+    from std_msgs.msg import String
+    from ifir_ros.interface import controller_file
+    text = yaml.safe_dump(_doc())
+    for t in (text, '', 'ä€𝄞 kind: ifir'):   # rclpy's own serializer is the reference
+        assert controller_file.update_text(serialization.serialize_message(String(data=t))) == t
+    data = serialization.serialize_message(String(data=text))
+    assert controller_file.load_controller_message(data).order == 4
+    for bad in (data[:6], data[:-2], b'\x07' + data[1:]):  # truncated, no NUL, not a CDR header
+        with pytest.raises(InputError, match='std_msgs/String') as exc:
+            controller_file.update_text(bad)
+        assert exc.value.field == 'controller/update'
+    monkeypatch.setattr(controller_file, 'MAX_UPDATE_BYTES', len(data) - 1)
+    with pytest.raises(InputError, match=f'{len(data)} bytes refused') as exc:
+        controller_file.load_controller_message(data)
+    assert exc.value.field == 'controller/update'
+    assert controller_file.MAX_UPDATE_BYTES < 8 << 20      # the 8 MiB message of the battery
+
+
+def test_update_size_bound_is_above_the_largest_trainable_controller(tmp_path):
+    """The bound against the largest file the trainer can write: the most taps x channels its Gram
+    memory limit allows, here 7 joints, written with full-precision taps."""
+    from ifir_ros.core.training_limits import MAX_GRAM_BYTES, gram_bytes
+    from ifir_ros.interface.controller_file import MAX_UPDATE_BYTES
+    nc = 7
+    order = max(m for m in range(1, 3000) if gram_bytes(m, nc) <= MAX_GRAM_BYTES)
+    rng = np.random.default_rng(1)
+    H = -1e-3 * np.abs(rng.standard_normal((order, nc, nc))) / 3   # 16-17 significant digits
+    H[0] = np.eye(nc)
+    spec = ControllerSpec(kind='ifir', ts=0.005, nc=nc, order=order, H=H, Gamma=np.eye(nc),
+                          passivity={'certified': True, 'grid': 1 << 20})
+    save_controller(tmp_path / 'big.yaml', spec)
+    size = (tmp_path / 'big.yaml').stat().st_size
+    print(f'order {order} x {nc} joints: {size} bytes; bound {MAX_UPDATE_BYTES}')
+    assert 2 * size < MAX_UPDATE_BYTES

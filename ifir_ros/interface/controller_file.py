@@ -1,9 +1,12 @@
 """Controller files (.yaml, the layout of docs/interfaces.md), read and written with validation.
 
-Writes are atomic; every validation error is an InputError naming the offending key.
+Writes are atomic; every validation error is an InputError naming the offending key. A controller
+is read only from a regular file, and never more than `MAX_FILE_BYTES` of it: a FIFO without a
+writer would block the reader forever, and ``/dev/zero`` would never end.
 """
 import math
 import os
+import stat
 
 import numpy as np
 import yaml
@@ -14,7 +17,8 @@ from ifir_ros.core.validation import first_nonfinite
 from ifir_ros.interface.atomic import atomic_write
 
 __all__ = ['save_controller', 'load_controller', 'load_controller_text', 'controller_from_file',
-           'MAX_ORDER', 'MAX_NC', 'MAX_GRID', 'MAX_FILE_BYTES']
+           'check_controller_path', 'check_update_size', 'update_text', 'load_controller_message',
+           'MAX_ORDER', 'MAX_NC', 'MAX_GRID', 'MAX_FILE_BYTES', 'MAX_UPDATE_BYTES']
 
 # Size limits of a controller file, checked before anything is allocated from it. The order is the
 # trainer schema's maximum; seven channels are the FR3's joints; the grid is twice the trainer's
@@ -23,6 +27,12 @@ MAX_ORDER = 20000
 MAX_NC = 7
 MAX_GRID = 1 << 21
 MAX_FILE_BYTES = 256 << 20
+# A controller/update message (its serialized size). The largest controller the trainer can make
+# within its Gram memory limit ((order + 1) x channels <= 9459, e.g. 1350 taps on 7 joints) is a
+# 1.7 MB file, the order-4000 3x3 file of the tests 0.93 MB. rclpy takes a message whole, holding
+# the GIL, before anything can look at it (about 1.5 ms of CPU per MiB): the bound keeps what is
+# accepted, and then copied on to the loader's worker, to about 6 ms of the control thread.
+MAX_UPDATE_BYTES = 4 << 20
 _PASSIVITY_NUMBERS = ('min_eig_F', 'bound', 'eps', 'gamma_min_eig')
 
 
@@ -101,25 +111,88 @@ def load_controller(path):
     Raises
     ------
     InputError
-        ``controller`` for an unreadable or non-mapping file; otherwise the offending key, e.g.
-        ``H[3]: expected 1x1``, ``Gamma: not symmetric``, ``kind``, ``ts``.
+        ``controller`` for a missing, unreadable or non-mapping file, one that is not a regular
+        file (FIFO, device, directory) or one larger than `MAX_FILE_BYTES`; otherwise the
+        offending key, e.g. ``H[3]: expected 1x1``, ``Gamma: not symmetric``, ``kind``, ``ts``.
 
     Notes
     -----
     Gamma must be symmetric positive semidefinite unless ``passivity.certified`` is false (an
     explicitly non-passive controller such as the unconstrained baseline).
     """
+    data = _read_regular(path, 'controller')
     try:
-        size = os.path.getsize(os.fspath(path))
-        if size > MAX_FILE_BYTES:
-            raise InputError('controller', f'{path} is {size} bytes (limit {MAX_FILE_BYTES})')
-        with open(os.fspath(path), 'r', encoding='utf-8') as f:
-            doc = yaml.safe_load(f)
-    except FileNotFoundError:
-        raise InputError('controller', f'no such file: {path}') from None
-    except (yaml.YAMLError, UnicodeDecodeError, OSError) as exc:
+        doc = yaml.safe_load(data.decode('utf-8'))
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise InputError('controller', f'cannot parse {path}: {_one_line(exc)}') from None
     return _validate_controller_dict(doc)
+
+
+def check_controller_path(path, field='controller'):
+    """Refuse, without opening it, a path that cannot hold a controller file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    field : str
+        The name the error carries (e.g. the parameter that names the path).
+
+    Raises
+    ------
+    InputError
+        ``field`` for a missing path, one that is not a regular file (a FIFO, a device such as
+        ``/dev/zero``, a directory), or a file larger than `MAX_FILE_BYTES`.
+    """
+    try:
+        info = os.stat(os.fspath(path))
+    except FileNotFoundError:
+        raise InputError(field, f'no such file: {path}') from None
+    except OSError as exc:
+        raise InputError(field, f'cannot read {path}: {_one_line(exc)}') from None
+    _check_stat(info, path, field)
+
+
+def _check_stat(info, path, field):
+    if not stat.S_ISREG(info.st_mode):
+        raise InputError(field, f'{path} is not a regular file ({_file_type(info.st_mode)})')
+    if info.st_size > MAX_FILE_BYTES:
+        raise InputError(field, f'{path} is {info.st_size} bytes (limit {MAX_FILE_BYTES})')
+
+
+def _file_type(mode):
+    for test, name in ((stat.S_ISFIFO, 'a FIFO'), (stat.S_ISCHR, 'a character device'),
+                       (stat.S_ISBLK, 'a block device'), (stat.S_ISDIR, 'a directory'),
+                       (stat.S_ISSOCK, 'a socket')):
+        if test(mode):
+            return name
+    return 'not a plain file'
+
+
+def _read_regular(path, field):
+    """The bytes of regular file ``path``, at most `MAX_FILE_BYTES` of them.
+
+    Opened non-blocking (a FIFO with no writer opens at once instead of waiting for one) and checked
+    on the open descriptor, so a path swapped after a check is caught too; the read stops one byte
+    past the limit, whatever size the file reported.
+    """
+    try:
+        fd = os.open(os.fspath(path), os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except FileNotFoundError:
+        raise InputError(field, f'no such file: {path}') from None
+    except OSError as exc:
+        raise InputError(field, f'cannot read {path}: {_one_line(exc)}') from None
+    try:
+        _check_stat(os.fstat(fd), path, field)
+        os.set_blocking(fd, True)
+        with os.fdopen(fd, 'rb', closefd=False) as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise InputError(field, f'cannot read {path}: {_one_line(exc)}') from None
+    finally:
+        os.close(fd)
+    if len(data) > MAX_FILE_BYTES:
+        raise InputError(field, f'{path} holds more than {MAX_FILE_BYTES} bytes')
+    return data
 
 
 def load_controller_text(text):
@@ -133,6 +206,50 @@ def load_controller_text(text):
     except yaml.YAMLError as exc:
         raise InputError('controller', f'cannot parse: {_one_line(exc)}') from None
     return _validate_controller_dict(doc)
+
+
+def check_update_size(n_bytes):
+    """Refuse a ``controller/update`` message of more than `MAX_UPDATE_BYTES` (serialized size).
+
+    Raises
+    ------
+    InputError
+        ``controller/update``, with the size and the limit.
+    """
+    if n_bytes > MAX_UPDATE_BYTES:
+        raise InputError('controller/update', f'message of {n_bytes} bytes refused (limit '
+                         f'{MAX_UPDATE_BYTES} bytes)')
+
+
+def update_text(data):
+    """The YAML text of a serialized ``std_msgs/String`` (the ``controller/update`` payload).
+
+    The message as the middleware delivers it to a raw subscription (CDR: a 4-byte encapsulation
+    header whose second byte gives the byte order, then a uint32 length that counts the
+    terminating NUL, then the characters). Decoded here rather than by rclpy so that the loader's
+    worker, which imports no ROS, does it off the control path.
+
+    Raises
+    ------
+    InputError
+        ``controller/update`` for a message over the size bound or not a well-formed String.
+    """
+    check_update_size(len(data))
+    if len(data) < 8 or data[0] != 0 or data[1] not in (0, 1):
+        raise InputError('controller/update', 'not a serialized std_msgs/String (CDR header)')
+    n = int.from_bytes(data[4:8], 'little' if data[1] else 'big')
+    if n < 1 or 8 + n > len(data) or data[8 + n - 1] != 0:
+        raise InputError('controller/update', f'not a serialized std_msgs/String (length {n} '
+                         f'in {len(data)} bytes)')
+    try:
+        return bytes(data[8:8 + n - 1]).decode('utf-8')
+    except UnicodeDecodeError as exc:
+        raise InputError('controller/update', f'not UTF-8 text: {_one_line(exc)}') from None
+
+
+def load_controller_message(data):
+    """`load_controller_text` of a serialized ``controller/update`` message (see `update_text`)."""
+    return load_controller_text(update_text(data))
 
 
 def _one_line(exc):

@@ -10,12 +10,19 @@ force and, at a tick, takes the finished result with `ControllerLoader.poll` and
 A process rather than a thread: the parse holds the GIL, and so would every Python callback of the
 node wait on it. The worker is spawned (not forked): the node's middleware threads must not be
 duplicated into it.
+
+A load that takes longer than the loader's ``timeout`` (from the moment the worker could start it)
+is refused: `poll` kills the worker, starts a new one, and hands the loads queued behind it to the
+new worker. A source is a file path, YAML text, or a serialized ``controller/update`` message
+(decoded in the worker, so that the control thread never decodes its text).
 """
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 import multiprocessing
 import os
+import threading
+import time
 
 from ifir_ros.core.errors import IfirError
 
@@ -63,8 +70,18 @@ def _warm_up():
     return os.getpid()
 
 
-def load_and_check(source, is_text):
-    """Read a controller (file path, or YAML text) and recompute its passivity certificate.
+_KINDS = ('path', 'text', 'message')
+
+
+def load_and_check(source, kind='path'):
+    """Read a controller and recompute its passivity certificate.
+
+    Parameters
+    ----------
+    source : str or bytes
+        A file path (``kind='path'``), YAML text (``'text'``) or a serialized ``std_msgs/String``
+        (``'message'``, see `ifir_ros.interface.controller_file.update_text`).
+    kind : str
 
     Returns
     -------
@@ -72,51 +89,146 @@ def load_and_check(source, is_text):
         ``spec`` None when the file was refused, ``why`` its named error then. Errors come back as
         text: the package's exceptions take (field, message) and would not unpickle.
     """
-    from ifir_ros.interface.controller_file import load_controller, load_controller_text
+    from ifir_ros.interface import controller_file
     from ifir_ros.runtime.controller import check_passivity
+    read = {'path': controller_file.load_controller, 'text': controller_file.load_controller_text,
+            'message': controller_file.load_controller_message}[kind]
     try:
-        spec = load_controller_text(source) if is_text else load_controller(source)
+        spec = read(source)
         passive, why = check_passivity(spec)
     except IfirError as exc:
         return None, False, str(exc)
     return spec, passive, why
 
 
+class _Job:
+    """A submitted load: what it reads, its future (None until sent to a worker), and when the
+    worker could start it (None until then)."""
+
+    def __init__(self, tag, source, kind):
+        self.tag, self.source, self.kind = tag, source, kind
+        self.future = None
+        self.started = None
+
+
 class ControllerLoader:
-    """One worker process that loads and certifies controller files (see the module docstring)."""
+    """One worker process that loads and certifies controller files (see the module docstring).
 
-    def __init__(self):
+    Parameters
+    ----------
+    timeout : float or None
+        [s] A load still running this long after the worker could start it is refused and the
+        worker replaced (None: no limit).
+
+    Notes
+    -----
+    Starting a worker costs tens of ms in the calling thread (the pool's process spawn), so only
+    the first one starts in the constructor; a replacement starts in a short-lived thread, and
+    the loads submitted meanwhile are sent to it once it is up.
+    """
+
+    def __init__(self, timeout=None):
+        self.timeout = timeout
+        self.timed_out = 0
         self._jobs = []
-        self._start()
+        self._lock = threading.Lock()
+        self._pool = None
+        self._generation = 0
+        self._starter = None
+        self._start(0)
 
-    def _start(self):
+    def _start(self, generation):
+        """Start a worker; it replaces the current one unless a newer restart superseded it."""
         context = multiprocessing.get_context('spawn')
-        self._pool = ProcessPoolExecutor(max_workers=1, mp_context=context,
-                                         initializer=_lower_priority)
-        self.worker_pid = self._pool.submit(_warm_up)
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=context, initializer=_lower_priority)
+        warm = pool.submit(_warm_up)
+        with self._lock:
+            current = generation == self._generation
+            if current:
+                self._pool, self.worker_pid = pool, warm
+                for job in self._jobs:
+                    if job.future is None:
+                        self._send(job)
+        if not current:
+            self._kill(pool)
+            pool.shutdown(wait=False, cancel_futures=True)
 
     @property
     def busy(self):
         """Whether a submitted load has not been taken by `poll` yet."""
         return bool(self._jobs)
 
-    def submit(self, source, tag, is_text=False):
-        """Start loading ``source`` (a path, or YAML text with ``is_text``); returns at once."""
-        try:
-            future = self._pool.submit(load_and_check, source, is_text)
-        except BrokenProcessPool:  # the worker died (e.g. killed): start a new one
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._start()
-            future = self._pool.submit(load_and_check, source, is_text)
-        self._jobs.append((tag, future))
+    def submit(self, source, tag, kind='path'):
+        """Start loading ``source`` (see `load_and_check` for ``kind``); returns at once."""
+        if kind not in _KINDS:
+            raise ValueError(f'kind must be one of {_KINDS}, got {kind!r}')
+        job = _Job(tag, source, kind)
+        with self._lock:
+            self._jobs.append(job)
+            try:
+                if self._pool is not None:
+                    self._send(job)
+                broken = False
+            except BrokenProcessPool:  # the worker died (e.g. killed): start a new one
+                broken = True
+        if broken:
+            self._restart()
 
-    def poll(self):
-        """The finished loads, in submission order, as `LoadResult` (never blocks)."""
+    def _send(self, job):
+        job.future = self._pool.submit(load_and_check, job.source, job.kind)
+
+    def poll(self, now=None):
+        """The finished loads, in submission order, as `LoadResult` (never blocks).
+
+        A load past the timeout comes back refused, and the worker is replaced; the loads behind
+        it go to the new one.
+        """
+        now = time.monotonic() if now is None else now
         done = []
-        while self._jobs and self._jobs[0][1].done():
-            tag, future = self._jobs.pop(0)
-            done.append(self._result(tag, future))
+        overdue = None
+        with self._lock:   # a restarting worker's thread walks the same queue
+            while self._jobs and self._jobs[0].future is not None and self._jobs[0].future.done():
+                job = self._jobs.pop(0)
+                done.append(self._result(job.tag, job.future))
+            self._head_started(now)
+            if self._jobs and self._overdue(self._jobs[0], now):
+                overdue = self._jobs.pop(0)
+        if overdue is not None:
+            self.timed_out += 1
+            self._restart()
+            done.append(LoadResult(overdue.tag, None, False, f'load timed out after '
+                                   f'{self.timeout:g} s (the loader worker was killed and '
+                                   'restarted)'))
         return done
+
+    def _head_started(self, now):
+        """Start the head load's clock once the worker is up and has it (warm-up excluded)."""
+        if self._jobs and self._jobs[0].started is None and self._jobs[0].future is not None:
+            if self.worker_pid.done():
+                self._jobs[0].started = now
+
+    def _overdue(self, job, now):
+        return (self.timeout is not None and job.started is not None and not job.future.done()
+                and now - job.started > self.timeout)
+
+    def _restart(self):
+        """Kill the worker now and start a new one in a thread (the queued loads are resent)."""
+        with self._lock:
+            pool, self._pool = self._pool, None
+            self._generation += 1
+            for job in self._jobs:
+                job.future = job.started = None
+        if pool is not None:
+            self._kill(pool)
+            pool.shutdown(wait=False, cancel_futures=True)
+        self._starter = threading.Thread(target=self._start, args=(self._generation,),
+                                         name='loader_restart', daemon=True)
+        self._starter.start()
+
+    @staticmethod
+    def _kill(pool):
+        for process in dict(getattr(pool, '_processes', None) or {}).values():
+            process.kill()
 
     @staticmethod
     def _result(tag, future):
@@ -133,8 +245,10 @@ class ControllerLoader:
         pool is shut down with ``wait=True``: a pool left running at interpreter exit has its exit
         hook write to a pipe that is already closed, which prints a traceback.
         """
-        workers = dict(getattr(self._pool, '_processes', None) or {})
-        for process in workers.values():
-            process.terminate()
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        with self._lock:
+            pool, self._pool = self._pool, None
+            self._generation += 1   # a worker still starting stops itself
+        if pool is not None:
+            self._kill(pool)
+            pool.shutdown(wait=True, cancel_futures=True)
 

@@ -267,6 +267,27 @@ class Fr3Sim(FlangeKinematics):
         self._missed, self._fresh = 0, False
         self._freeze_update()
 
+    @property
+    def brakes_engaged(self):
+        """True while the arm joints are braked: after an abort, or held by :meth:`engage_brakes`."""
+        return self._brake_q is not None
+
+    def engage_brakes(self):
+        """Hold the arm at rest where it is, as the abort's brake does but without an error.
+
+        A real FR3 keeps its brakes closed until a control loop starts; the bridge holds them until
+        the first valid command. The payload (the strip) still moves on the braked flange.
+        """
+        if self._brake_q is None:
+            self._brake_q = self._qpos7.copy()
+            self._freeze_update()
+
+    def release_brakes(self):
+        """Open the brakes :meth:`engage_brakes` closed; an abort's brake stays until :meth:`recover`."""
+        if self.error is None and self._brake_q is not None:
+            self._brake_q = None
+            self._freeze_update()
+
     # ---------------------------------------------------------------- the 1 kHz tick
     def hold(self, tau):
         """Register a new command: (7,) joint torque without gravity [Nm], held from the next tick on.

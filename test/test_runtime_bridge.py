@@ -73,3 +73,89 @@ def test_bad_settings_named():
     with pytest.raises(InputError) as err:
         BridgeCore(DecoupledPlant(Q0), time_mode='fast')
     assert err.value.field == 'time_mode'
+
+
+# -- brakes: held at rest until the first valid command ------------------------------------------------
+def _calibrated_sim():
+    """The experiment's plant (joint_nominal.yaml's bridge section): the heavy plate, whose weight
+    pulls fr3_joint6 into its lower limit in 0.74 s when nothing holds the arm."""
+    from ifir_ros.interface.params import load_parameter_file, node_section
+    from ifir_ros.interface.schemas import BRIDGE_SCHEMA, sim_kwargs
+    from ifir_ros.experiment.config import find_experiment
+    from sim_bridge import Fr3Sim
+    section = node_section(load_parameter_file(find_experiment('joint_nominal')), 'bridge')
+    values = BRIDGE_SCHEMA.validate(dict(section, time_mode='realtime'))
+    return Fr3Sim(**sim_kwargs(values), pose=values['pose'])
+
+
+def test_realtime_brakes_hold_the_arm_until_the_first_command_then_release():
+    sim = _calibrated_sim()
+    q0 = sim.named_poses['joint_space']             # the start pose
+    core = BridgeCore(sim, 'realtime', command_timeout=0.020)
+    assert core.diagnostics()['brakes'] == 'engaged'
+    for _ in range(2000):                            # 2 s with no controller: unbraked, the plate
+        s = core.tick()                              # takes fr3_joint6 to its limit in 0.74 s
+    assert core.error is None and s.error is None
+    np.testing.assert_allclose(s.q_true, q0, atol=1e-9)
+    np.testing.assert_array_equal(s.dq_true, np.zeros(7))
+    assert core.on_command(np.zeros(7))
+    assert core.diagnostics()['brakes'] == 'released'
+    for _ in range(300):
+        core.on_command(np.zeros(7))
+        s = core.tick()
+    # Released: the plate's undeclared weight now pulls fr3_joint6 down (0.25 rad in 0.3 s
+    # unbraked; nothing but zero torque commands it).
+    assert core.error is None and s.q_true[5] - q0[5] < -0.1
+
+
+def test_realtime_brakes_close_again_after_recovery_and_reset():
+    sim = _calibrated_sim()
+    core = BridgeCore(sim, 'realtime', command_timeout=0.002)
+    core.on_command(np.zeros(7))
+    for _ in range(5):
+        core.tick()
+    assert core.error == COMM_LOSS and core.diagnostics()['brakes'] == 'engaged'
+    core.recover()
+    assert core.error is None and core.diagnostics()['brakes'] == 'engaged'
+    q_held = core.tick().q_true.copy()
+    for _ in range(500):
+        s = core.tick()                              # recovered but no command yet: still braked
+    assert core.error is None
+    np.testing.assert_allclose(s.q_true, q_held, atol=1e-9)
+    core.on_command(np.zeros(7))
+    assert core.diagnostics()['brakes'] == 'released'
+    core.reset('joint_space')
+    assert core.diagnostics()['brakes'] == 'engaged'
+    for _ in range(500):
+        s = core.tick()
+    np.testing.assert_allclose(s.q_true, sim.named_poses['joint_space'], atol=1e-9)
+
+
+class _BrakeSpy(DecoupledPlant):
+    """DecoupledPlant that records the brake calls it gets."""
+
+    def __init__(self, q0):
+        super().__init__(q0)
+        self.calls = []
+
+    def engage_brakes(self):
+        self.calls.append('engage')
+
+    def release_brakes(self):
+        self.calls.append('release')
+
+
+def test_lockstep_applies_no_brake_and_its_trajectory_is_unchanged():
+    def run(plant):
+        core = BridgeCore(plant, time_mode='lockstep')
+        assert core.diagnostics()['brakes'] == 'engaged'   # the gate holds the plant meanwhile
+        for k in range(20):
+            core.on_command(np.full(7, np.cos(k)))
+            while core.ready_to_advance(5):
+                core.tick()
+        assert core.diagnostics()['brakes'] == 'released'
+        return plant.q.copy()
+    spy = _BrakeSpy(Q0)
+    # No brake reaches the simulator in lockstep: the same trajectory as a plant without brakes.
+    np.testing.assert_array_equal(run(spy), run(DecoupledPlant(Q0)))
+    assert spy.calls == []

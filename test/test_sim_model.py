@@ -202,9 +202,13 @@ def test_plant_choice_ideal_calibrated_custom(tmp_path):
     assert custom['joints'].stiffness[6] == 4000.0 and custom['noise'].dq_filter_hz == 80.0
     path = tmp_path / 'plant.yaml'
     path.write_text('plant:\n  values: {delay_ticks: 1, strip_width: 0.12, strip_mount: middle}\n')
-    calibrated = sim_kwargs(BRIDGE_SCHEMA.validate(dict(effects, plant='calibrated',
+    with pytest.raises(InputError) as err:  # a value set against the file's is refused, not replaced
+        sim_kwargs(BRIDGE_SCHEMA.validate(dict(effects, plant='calibrated', plant_file=str(path))))
+    assert err.value.field == 'delay_ticks'
+    rest = {k: v for k, v in effects.items() if k not in ('delay_ticks', 'strip_width')}
+    calibrated = sim_kwargs(BRIDGE_SCHEMA.validate(dict(rest, plant='calibrated',
                                                         plant_file=str(path))))
-    # calibrated: the file's values win, the parameters it does not name stay as set.
+    # calibrated: the file's values apply, the parameters it does not name stay as set.
     assert calibrated['pipeline'].delay_ticks == 1 and calibrated['strip'].width == 0.12
     assert calibrated['strip'].mount == 'middle' and calibrated['joints'].friction == 'gaz'
     path.write_text('plant:\n  values: {seed: 3}\n')
@@ -214,4 +218,4 @@ def test_plant_choice_ideal_calibrated_custom(tmp_path):
     path.write_text('plant:\n  values: {delay_ticks: -1}\n')
     with pytest.raises(InputError) as err:
         sim_kwargs(BRIDGE_SCHEMA.validate({'plant': 'calibrated', 'plant_file': str(path)}))
-    assert err.value.field == 'delay_ticks'
+    assert err.value.field == 'plant_file values.delay_ticks'

@@ -8,9 +8,12 @@
       sources: {delay_ticks: "...", ...}
       fit: {...}                                         # what the calibration measured
 
-The bridge applies ``values`` when its parameter ``plant`` is ``calibrated``.
+The bridge applies ``values`` when its parameter ``plant`` is ``calibrated``. The file is a small
+YAML document: anything but a regular file of at most `MAX_BYTES` is refused before it is read (a
+device such as ``/dev/zero`` would never end), and every problem is one `InputError` line.
 """
 import os
+import stat
 
 import yaml
 
@@ -23,6 +26,9 @@ PLANT_FILE = os.path.join('plant', 'calibrated.yaml')
 PLANT_KEYS = ('delay_ticks', 'torque_bandwidth_hz', 'dq_filter_hz', 'friction', 'joint_stiffness',
               'transmission_damping', 'strip_width', 'strip_thickness', 'strip_damping_ratio',
               'strip_mount')
+# The shipped file is about 2 kB (values, ranges, sources, fit); a thousand times that is no plant file.
+MAX_BYTES = 1 << 20
+FIELD = 'plant_file'
 
 
 def default_plant_path():
@@ -31,7 +37,47 @@ def default_plant_path():
     for path in candidates:
         if os.path.isfile(path):
             return path
-    raise InputError('plant_file', f'no {PLANT_FILE} in {", ".join(config_dirs())}')
+    raise InputError(FIELD, f'no {PLANT_FILE} in {", ".join(config_dirs())}')
+
+
+def value_field(key):
+    """How an error names the plant file's value ``key``: as written in the file."""
+    return f'{FIELD} values.{key}'
+
+
+def _read_text(path):
+    """The file's text; refuses what is not a regular file of at most `MAX_BYTES` (never blocks)."""
+    try:
+        # O_NONBLOCK: opening a FIFO must not wait for a writer; fstat then refuses it.
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as exc:
+        raise InputError(FIELD, f'cannot read {path}: {exc.strerror}') from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise InputError(FIELD, f'{path} is not a regular file')
+        if info.st_size > MAX_BYTES:
+            raise InputError(FIELD, f'{path} has {info.st_size} bytes, more than a plant file '
+                                    f'({MAX_BYTES})')
+        data = os.read(fd, MAX_BYTES + 1)
+    except OSError as exc:
+        raise InputError(FIELD, f'cannot read {path}: {exc.strerror}') from None
+    finally:
+        os.close(fd)
+    try:
+        return data.decode('utf-8')
+    except UnicodeDecodeError:
+        raise InputError(FIELD, f'{path} is not UTF-8 text') from None
+
+
+def _parse(path, text):
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' at line {mark.line + 1}' if mark is not None else ''
+        problem = getattr(exc, 'problem', None) or type(exc).__name__
+        raise InputError(FIELD, f'{path} is not valid YAML{where}: {problem}') from None
 
 
 def load_plant_values(path=''):
@@ -41,17 +87,20 @@ def load_plant_values(path=''):
     -------
     dict
         Bridge parameter name -> value, only names of :data:`PLANT_KEYS`.
+
+    Raises
+    ------
+    InputError
+        Field ``plant_file``: not a readable regular file of at most `MAX_BYTES`, not YAML, no
+        ``plant.values`` mapping, or a name that is no plant parameter.
     """
     path = path or default_plant_path()
-    try:
-        with open(path) as f:
-            doc = yaml.safe_load(f) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise InputError('plant_file', f'cannot read {path}: {exc}') from None
-    values = (doc.get('plant') or {}).get('values')
+    doc = _parse(path, _read_text(path))
+    plant = doc.get('plant') if isinstance(doc, dict) else None
+    values = plant.get('values') if isinstance(plant, dict) else None
     if not isinstance(values, dict):
-        raise InputError('plant_file', f'{path} has no plant.values mapping')
-    unknown = sorted(set(values) - set(PLANT_KEYS))
+        raise InputError(FIELD, f'{path} has no plant.values mapping')
+    unknown = sorted(str(k) for k in set(values) - set(PLANT_KEYS))
     if unknown:
-        raise InputError('plant_file', f'{path}: not plant parameters: {", ".join(unknown)}')
+        raise InputError(FIELD, f'{path}: not plant parameters: {", ".join(unknown)}')
     return dict(values)

@@ -94,6 +94,8 @@ class BridgeNode(Node):
         self.lockstep = v['time_mode'] == 'lockstep'
         self.callback_errors = 0
         self._last_drop_log = -1e9
+        self.command_publishers = 0
+        self._brakes_said = None
         self.period_ticks = v['lockstep_period_ticks']
         # Nominal command period (lockstep_period_ticks also names the controller rate in realtime).
         self.command_period = self.period_ticks * SIM_DT
@@ -109,6 +111,7 @@ class BridgeNode(Node):
             set_realtime_priority(self, v['realtime_priority'])
         self.get_logger().info(f"bridge ready: {v['time_mode']}, payload {v['payload']}, "
                                f"pose {v['pose']}")
+        self._log_brakes()
 
     def _create_interfaces(self, v):
         from sim_bridge.urdf import BASE_FRAME, fr3_urdf
@@ -132,8 +135,8 @@ class BridgeNode(Node):
         self.pub_error = self.create_publisher(String, 'franka/error', LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, 'diagnostics', DIAGNOSTICS_QOS)
         # A deep reader queue: a stalled process must not lose commands (only the newest acts).
-        self.create_subscription(Float64MultiArray, 'effort_controller/commands', self.on_command,
-                                 _depth(COMMAND_QOS, 100))
+        self.sub_command = self.create_subscription(Float64MultiArray, 'effort_controller/commands',
+                                                    self.on_command, _depth(COMMAND_QOS, 100))
         self.create_service(Trigger, '~/reset', self.on_reset)
         self.create_service(Trigger, '~/recover', self.on_recover)
         # Messages reused every tick (allocation is a noticeable part of a 1 ms budget in Python).
@@ -187,6 +190,7 @@ class BridgeNode(Node):
                     f'dropped command ({self.core.last_drop_reason}, {len(msg.data)} values); '
                     f'holding the last valid one; dropped so far {self.core.dropped}')
             return
+        self._log_brakes()
         if self._last_publish_wall is not None and not self.lockstep:
             self.stats['latency'].add(now - self._last_publish_wall)
             if self._last_command_wall is not None:
@@ -205,6 +209,7 @@ class BridgeNode(Node):
         self._t_offset = boundary - float(self.state.t)
         self.publish_state()
         self._publish_error()
+        self._log_brakes()
         response.success, response.message = True, f"reset to {self.values['pose']}"
         return response
 
@@ -212,6 +217,7 @@ class BridgeNode(Node):
         was = self.core.error
         self.core.recover()
         self._publish_error()
+        self._log_brakes()
         response.success = self.core.error is None
         response.message = f'recovered from {was}' if was else 'no error'
         return response
@@ -262,6 +268,29 @@ class BridgeNode(Node):
         ori.x, ori.y, ori.z, ori.w = (float(v) for v in rotation_to_quaternion(pose[:3, :3]))
         self.pub_pose.publish(p)
 
+    def _log_brakes(self):
+        """Log the brakes once per change (the robot's own brakes, not the abort's: that is logged
+        as the abort)."""
+        held = self.core.brakes_engaged and self.core.error is None
+        if held != self._brakes_said:
+            self._brakes_said = held
+            self.get_logger().info('brakes engaged until the first valid command' if held
+                                   else 'brakes released: a valid command arrived')
+
+    def _count_command_publishers(self):
+        """Publishers on the command topic (its resolved name), logged once per change: two
+        controllers commanding one robot fight, and the topic alone would not show it."""
+        topic = self.sub_command.topic_name
+        n = self.count_publishers(topic)
+        # One call site per severity: rclpy refuses a call site that changes its severity.
+        if n != self.command_publishers and n > 1:
+            self.get_logger().warning(f'{n} publisher(s) on {topic}: more than one node commands '
+                                      'the robot, which takes whichever command came last')
+        elif n != self.command_publishers:
+            self.get_logger().info(f'{n} publisher(s) on {topic}')
+        self.command_publishers = n
+        return n
+
     def _publish_error(self):
         err = self.core.error or ''
         if err != self._error_sent:
@@ -289,13 +318,15 @@ class BridgeNode(Node):
             d['window_real_time_factor'] = ((sim_now - self._window_sim0)
                                             / max(wall - self._window_wall0, 1e-9))
         d['sim_time'] = sim_now
+        d['command_publishers'] = self._count_command_publishers()
         if not self.lockstep:
             d['overruns'] = self.overruns
             d['skipped_ticks'] = self.skipped_ticks
         dropped = sum(self.core.dropped.values())
         level, message = diagnostic_level(d, self.core.error, dropped - self._dropped_before,
                                           self.command_period, not self.lockstep,
-                                          self.overruns - self._overruns_before)
+                                          self.overruns - self._overruns_before,
+                                          d['command_publishers'])
         self._dropped_before = dropped
         self._overruns_before = self.overruns
         msg = diagnostic_array(self, 'bridge', d, level, message)

@@ -3,7 +3,8 @@
 `diagnostic_level` turns the robot's state and that window into OK, WARN or ERROR.
 
 ERROR while the robot is aborted; WARN when, in realtime, the window's timing is degraded (the
-thresholds below) or invalid commands were dropped in it; OK otherwise. Lockstep has no timing to
+thresholds below), when invalid commands were dropped in it, or when more than one node publishes
+on the command topic; OK otherwise. Lockstep has no timing to
 degrade: it runs as fast as the graph answers.
 """
 import numpy as np
@@ -70,11 +71,14 @@ def timing_level(values, command_period, realtime):
     return DiagnosticStatus.OK, 'ok'
 
 
-def diagnostic_level(values, error, dropped_in_window, command_period, realtime, overruns_in_window=0):
+def diagnostic_level(values, error, dropped_in_window, command_period, realtime, overruns_in_window=0,
+                     command_publishers=0):
     """(level, message) of the bridge status: ERROR while aborted, then WARN, then OK.
 
     ``overruns_in_window``: times in the window the bridge woke more than half a command timeout
     (at most 0.1 s) late (its host paused) and skipped the ticks it missed; degraded timing (WARN).
+    ``command_publishers``: publishers on the command topic; more than one is a WARN in either
+    time mode (the robot takes whichever command came last, so two controllers fight).
     """
     if error:
         return DiagnosticStatus.ERROR, f'aborted: {error} (call ~/recover)'
@@ -84,6 +88,9 @@ def diagnostic_level(values, error, dropped_in_window, command_period, realtime,
         warnings.append(f'the bridge paused {overruns_in_window} time(s) and skipped the ticks it missed')
     if dropped_in_window:
         warnings.append(f'{dropped_in_window} invalid commands dropped')
+    if command_publishers > 1:
+        warnings.append(f'{command_publishers} publishers on the command topic (one controller '
+                        'expected)')
     if not warnings:
         return level, message
     return DiagnosticStatus.WARN, '; '.join(warnings)

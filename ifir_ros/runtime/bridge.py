@@ -8,6 +8,15 @@ huge command (1e308) cannot overflow in the simulator and end the robot's proces
 command older than ``command_timeout`` aborts with ``communication_constraints_violation`` (the
 robot's own rule: 20 lost 1 ms ticks); in ``lockstep`` mode the simulator advances a control period
 only once the command for it has arrived, so a run does not depend on process scheduling.
+
+Brakes: like an FR3, whose brakes stay closed until a control loop starts, the arm is held at rest
+from the start, a reset and a recovery until the first valid command, which releases it. In
+``realtime`` the simulator keeps ticking meanwhile with its arm joints braked (`Fr3Sim.engage_brakes`,
+the brake an abort closes, without the error); in ``lockstep`` the gate already holds the simulator
+(nothing is integrated before the first command), so no brake is applied there and lockstep runs
+are exactly what they were without brakes. Commands that stop after that end in communication
+loss (realtime), whose abort brakes the arm until ``recover``; after it the brakes stay closed
+until the next valid command.
 """
 import numpy as np
 
@@ -72,6 +81,26 @@ class BridgeCore:
         self.commands = 0
         self._error = None
         self.state = None
+        self._engage_brakes()
+
+    def _engage_brakes(self):
+        """Brakes on until the next valid command (realtime: the simulator's brake, when it has one)."""
+        self._held = True
+        engage = getattr(self.sim, 'engage_brakes', None)
+        if self.time_mode == 'realtime' and callable(engage):
+            engage()
+
+    def _release_brakes(self):
+        self._held = False
+        release = getattr(self.sim, 'release_brakes', None)
+        if self.time_mode == 'realtime' and callable(release):
+            release()
+
+    @property
+    def brakes_engaged(self):
+        """True while the arm is held: before the first valid command (since start, reset or
+        recovery) and while aborted."""
+        return self._held or self.error is not None
 
     @property
     def timeout_ticks(self):
@@ -97,6 +126,8 @@ class BridgeCore:
             return self._drop('over_limit')
         self.command = tau.copy()
         self.has_command = True
+        if self._held:
+            self._release_brakes()
         self.ticks_since_command = 0
         self.commands += 1
         return True
@@ -146,15 +177,22 @@ class BridgeCore:
         self._clear()
 
     def recover(self):
-        """Clear an abort (simulator recovery); the held command restarts at zero."""
+        """Clear an abort (simulator recovery); the held command restarts at zero and the brakes
+        stay closed until the next valid command. Without an abort the arm is not braked (it may
+        be moving), so then the brakes are left as they are."""
+        aborted = self.error is not None
         self.sim.recover()
         self.command = np.zeros(self.n_joints)
         self.has_command = False
         self.ticks_since_command = 0
         self._error = None
+        if aborted:
+            self._engage_brakes()
 
     def diagnostics(self):
-        """Dict: ticks, commands, dropped counts by reason, last drop reason, error, time_mode."""
+        """Dict: ticks, commands, dropped counts by reason, last drop reason, error, time_mode,
+        brakes (``engaged`` / ``released``)."""
         return {'ticks': self.ticks, 'commands': self.commands, 'dropped': dict(self.dropped),
                 'last_drop_reason': self.last_drop_reason, 'error': self.error,
-                'time_mode': self.time_mode}
+                'time_mode': self.time_mode,
+                'brakes': 'engaged' if self.brakes_engaged else 'released'}

@@ -106,6 +106,13 @@ def _kind_text(dtype):
             'O': 'objects', 'b': 'boolean', 'V': 'raw bytes'}.get(dtype.kind, dtype.kind)
 
 
+def _ts_text(ts):
+    """A refused sample period in a few words (an array of a million values is not printed)."""
+    if ts.size == 1:
+        return f'{ts.dtype} of shape {ts.shape}: {ts.reshape(-1)[0]!r:.40}'
+    return f'{ts.dtype} array of shape {ts.shape}'
+
+
 def _validate_joint_record(arrays, n):
     """q, dq, tau_cmd validated as (n, nj) arrays of one nj, or three Nones."""
     given = [name for name, value in arrays.items() if value is not None]
@@ -132,11 +139,13 @@ def _validate_probe(u, y, ts, segments):
     if y.shape[1] != u.shape[1]:
         raise InputError('y', f'{y.shape[1]} channels, u has {u.shape[1]}')
     ts_raw = np.asarray(ts)
-    if ts_raw.size != 1 or ts_raw.dtype.kind not in _REAL_KINDS:
-        raise InputError('ts', f'must be a real scalar, got {ts!r}')
-    ts_arr = ts_raw.astype(float)
+    # A (1,) or (1, 1) array holding one value is that period: tools that store every number as a
+    # matrix (MATLAB, scipy.io.savemat) write the scalar so, and one value has one meaning.
+    if ts_raw.size != 1 or ts_raw.ndim > 2 or ts_raw.dtype.kind not in _REAL_KINDS:
+        raise InputError('ts', f'must be a real scalar, got {_ts_text(ts_raw)}')
+    ts_arr = ts_raw.astype(float).reshape(())
     if not (math.isfinite(float(ts_arr)) and float(ts_arr) > 0.0):
-        raise InputError('ts', f'must be a finite scalar > 0, got {ts!r}')
+        raise InputError('ts', f'must be a finite scalar > 0, got {float(ts_arr)!r}')
     if not MIN_TS <= float(ts_arr) <= MAX_TS:
         raise InputError('ts', f'{float(ts_arr):g} s is outside [{MIN_TS:g}, {MAX_TS:g}] s')
     if segments is not None:

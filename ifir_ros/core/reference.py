@@ -35,6 +35,12 @@ MAX_POLE = 1e6
 # (|p| ts >= 1e-7: tau <= 1e7 ts), or M_r^-1 divides by a vanishing 1 - exp(-|p| ts).
 MAX_POLE_TS = math.pi
 MIN_POLE_TS = 1e-7
+# 'fast_poles' approximates M_r^-1 by M_r^-1 / (tau_f s + 1)^n_rel, which is only meaningful when
+# the fast pole lies well above M_r's band: tau_f at most the model's fastest time constant divided by
+# FAST_POLE_FACTOR. At M_r's fastest corner frequency each factor then errs by at most
+# |1 - 1 / (1 + j/3)| = 1/sqrt(10), 32 %; with a slower tau_f the filter, not M_r, sets the virtual
+# reference's bandwidth (at tau_f = 1e9 s its start-up transient alone would be ~1e13 samples).
+FAST_POLE_FACTOR = 3.0
 _FIELD_OF_KIND = {'first_order': 'reference_model.tau', 'second_order': 'reference_model.wn',
                   'tf': 'reference_model.den'}
 
@@ -184,6 +190,29 @@ class ReferenceModel:
                              f'at ts = {ts:g} s the poles give |p| ts = {size.min():.3g}..{size.max():.3g}, '
                              f'outside [{MIN_POLE_TS:g}, {MAX_POLE_TS:.4g}] (tau from ts/pi to 1e7 ts)')
 
+    def check_fast_pole(self, tau_f, field='fast_pole'):
+        """Refuse a fast-pole time constant ``tau_f`` [s] not FAST_POLE_FACTOR times faster than
+        the model's fastest pole (the approximation of 'fast_poles' is meaningless otherwise), or
+        faster than MAX_POLE rad/s.
+
+        Raises
+        ------
+        InputError
+            ``field`` when tau_f is not finite and > 0 or too slow for this model.
+        """
+        tau_f = positive(field, tau_f)
+        if tau_f < 1.0 / MAX_POLE:
+            # the factor (tau_f s + 1)^n's coefficients over- or underflow as a model's would
+            raise InputError(field, f'{tau_f:g} s is below {1 / MAX_POLE:g} s (a pole above '
+                                    f'{MAX_POLE:g} rad/s)')
+        tau_fastest = 1.0 / float(np.max(np.abs(np.roots(self.den))))
+        if tau_f > tau_fastest / FAST_POLE_FACTOR:
+            raise InputError(field, f'{tau_f:g} s is not {FAST_POLE_FACTOR:g} times faster than the '
+                                    f"reference model's fastest time constant {tau_fastest:.4g} s "
+                                    f'(at most {tau_fastest / FAST_POLE_FACTOR:.4g} s, or '
+                                    "vrft.inverse 'exact')")
+        return tau_f
+
     def relative_degree(self, ts):
         """Discrete delay d: leading zero coefficients of b (1 for ZOH of a proper model)."""
         b, _ = self.discretize(ts)
@@ -225,7 +254,8 @@ class ReferenceModel:
             M_r^{-1} / (tau_f s + 1)^n_rel, each factor ZOH-discretised (needs the discrete
             zeros inside the unit circle).
         fast_pole : float, optional
-            tau_f [s] of 'fast_poles' (default ts).
+            tau_f [s] of 'fast_poles' (default ts); at most the model's fastest time constant
+            divided by FAST_POLE_FACTOR (`check_fast_pole`).
         initial_rest : bool
             True (default): the record starts from rest (y and r zero before sample 0), so the
             causal part is exact from the first sample, consistent with an integrator summed from
@@ -244,14 +274,14 @@ class ReferenceModel:
         Raises
         ------
         InputError
-            Unknown method, bad fast_pole, zero of B on the unit circle, 'fast_poles' with a
-            zero of B on or outside it.
+            Unknown method, bad or too slow fast_pole, zero of B on the unit circle, 'fast_poles'
+            with a zero of B on or outside it.
         """
         y = signal_array(y, 'y', self.nc)
         if method == 'exact':
             r, valid = self._exact_inverse(np.asarray(y, float), ts, initial_rest)
         elif method == 'fast_poles':
-            tau_f = ts if fast_pole is None else positive('fast_pole', fast_pole)
+            tau_f = self.check_fast_pole(ts if fast_pole is None else fast_pole)
             r, valid = self._fast_pole_inverse(np.asarray(y, float), ts, tau_f, initial_rest)
         else:
             raise InputError('method', f"must be 'exact' or 'fast_poles', got {method!r}")
@@ -339,19 +369,38 @@ def _anticausal_inverse(v, zeros):
 
 
 def _transient_length(poles):
-    """Samples until a start-up transient of these (|p| < 1) poles is below _TRANSIENT_TOL."""
+    """Samples until a start-up transient of these (|p| < 1) poles is below _TRANSIENT_TOL.
+
+    A repeated pole's mode is bounded by C(k + n - 1, n - 1) rho^k, whose logarithm is concave in k:
+    it rises to one peak and then falls, so its first k below the tolerance is found by bisection on
+    the falling side, in O(log k) steps however close rho is to 1.
+    """
     poles = np.atleast_1d(poles)
     if len(poles) == 0:
         return 0
     rho = float(np.max(np.abs(poles)))
-    if rho == 0.0:
-        return len(poles)
     n_mult = len(poles)
-    k = 0
-    # bound on a repeated pole's mode: C(k + n - 1, n - 1) rho^k
-    while math.comb(k + n_mult - 1, n_mult - 1) * rho ** k > _TRANSIENT_TOL:
-        k += 1
-    return k + n_mult
+    if rho == 0.0:
+        return n_mult
+    # A bound equal to the tolerance up to rounding (rho = 0.1 at k = 12) counts as above it: the
+    # longer transient is the safe side.
+    log_rho, log_tol = math.log(rho), math.log(_TRANSIENT_TOL) - 1e-9
+
+    def above(k):
+        # log C(k + n - 1, n - 1) as a sum of n - 1 logarithms: exact to rounding at any k, where
+        # lgamma of a 1e13 argument would lose 0.03 of it
+        return sum(math.log((k + i) / i) for i in range(1, n_mult)) + k * log_rho > log_tol
+
+    # The terms grow while (k + n) / (k + 1) rho, the ratio of successive ones, is >= 1, so up to
+    # this lo they are >= the first term, 1: above the tolerance.
+    lo = max(0, math.floor((n_mult * rho - 1.0) / (1.0 - rho)))
+    hi = lo + 1
+    while above(hi):
+        hi = 2 * hi
+    while hi - lo > 1:            # above(lo), not above(hi)
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if above(mid) else (lo, mid)
+    return hi + n_mult
 
 
 def _clean_poly(coefs, field):

@@ -16,8 +16,8 @@ import yaml
 
 from ..core.errors import InputError
 from ..interface.share import config_dirs
-from ifir_ros.interface.params import Param, Schema, load_parameter_file, node_section
-from ifir_ros.interface.schemas import BASELINES, BRIDGE_SCHEMA, CONTROLLER_SCHEMA
+from ifir_ros.interface.params import Param, Schema, check_sections, load_parameter_file, node_section
+from ifir_ros.interface.schemas import BASELINES, BRIDGE_SCHEMA, CONTROLLER_SCHEMA, FILE_SECTIONS
 
 PROFILES = ('step', 'bode', 'random', 'trapezoid', 'sine')
 CONTROLLERS = ('ifir',) + BASELINES   # the passive iFIR and the trainer's baselines
@@ -94,8 +94,11 @@ def find_experiment(name_or_path):
 
 
 def load_document(path):
-    """The whole experiment YAML as a dict (one-line InputError on a bad file)."""
-    return load_parameter_file(path)
+    """The whole experiment YAML as a dict (one-line InputError on a bad file, or on a section
+    other than the nodes', ``experiment`` and ``/**``: `FILE_SECTIONS`)."""
+    document = load_parameter_file(path)
+    check_sections(document, FILE_SECTIONS)
+    return document
 
 
 def experiment_config(document, path):

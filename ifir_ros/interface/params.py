@@ -232,6 +232,9 @@ def _children(node):
     return ()
 
 
+WILDCARD_SECTIONS = ('/**', '**')   # ROS's section for every node, read as a base layer
+
+
 def node_section(document, node, required=False):
     """The ``ros__parameters`` of ``node`` in a ROS 2 parameter YAML, with ``/**`` as a base layer.
 
@@ -245,7 +248,7 @@ def node_section(document, node, required=False):
         if not isinstance(key, str):
             raise InputError('config', f'node name {key!r} is not a string')
     merged, found = {}, False
-    for key in ('/**', '**'):
+    for key in WILDCARD_SECTIONS:
         if key in document:
             merged.update(flatten(_ros_parameters(document[key], key)))
             found = True
@@ -257,6 +260,29 @@ def node_section(document, node, required=False):
         names = ', '.join(repr(k) for k in list(document)[:10])
         raise InputError('config', f"no '{node}' section (nor '/**') found; the file has {names}")
     return merged
+
+
+def check_sections(document, known, field='config'):
+    """Refuse a top-level section of a parameter file that names none of the ``known`` nodes.
+
+    A section is known when it is ``/**`` (or ``**``) or its last ``/``-separated part (``trainer``,
+    ``/trainer``, ``/ns/trainer``) is one of ``known``, the way `node_section` finds it; any other
+    section would be read by no node, so a ``ghost:`` or ``trainr:`` would be ignored silently.
+
+    Raises
+    ------
+    InputError
+        ``<field>.<section>`` naming the first unknown section and the known ones.
+    """
+    if not isinstance(document, dict):
+        raise InputError(field, 'a ROS 2 parameter file must be a mapping of node names')
+    for key in document:
+        if not isinstance(key, str):
+            raise InputError(field, f'node name {key!r} is not a string')
+        if key not in WILDCARD_SECTIONS and key.strip('/').split('/')[-1] not in known:
+            name = key if len(key) <= 80 else key[:80] + '...'
+            raise InputError(f'{field}.{name}', f'unknown section {name!r}: the sections of this file '
+                                                f'are {", ".join(known)} and /**')
 
 
 def _ros_parameters(body, key):

@@ -1,6 +1,7 @@
 """Probe data files (.npz, the layout of docs/interfaces.md), read and written with validation."""
 import json
 import os
+import stat
 import zipfile
 
 import numpy as np
@@ -15,6 +16,8 @@ __all__ = ['save_probe_data', 'load_probe_data']
 MAX_META_CHARS = 1 << 20
 # Any member's stored .npy: MAX_VALUES float64 values plus its header.
 MAX_MEMBER_BYTES = 8 * MAX_VALUES + 4096
+# The layout has 8 keys; an archive of more members is no probe file (each member's header is read).
+MAX_MEMBERS = 64
 
 
 def save_probe_data(path, data):
@@ -42,6 +45,7 @@ def load_probe_data(path):
         ``y[i, j]`` for the first non-finite value; ``segments``, ``meta``, ``q``, ``dq`` and
         ``tau_cmd`` likewise (the last three all present or all absent).
     """
+    _check_regular(path)
     _check_members(path)
     try:
         with np.load(os.fspath(path), allow_pickle=False) as z:
@@ -66,6 +70,20 @@ def _one_line(exc):
     return ' '.join(str(exc).split())[:300]
 
 
+def _check_regular(path):
+    """Refuse anything but a regular file before it is opened: a FIFO without a writer blocks
+    its reader forever, a device streams without end."""
+    try:
+        mode = os.stat(os.fspath(path)).st_mode
+    except FileNotFoundError:
+        raise InputError('data', f'no such file: {path}') from None
+    except OSError as exc:
+        raise InputError('data', f'cannot read {path}: {exc.strerror}') from None
+    if not stat.S_ISREG(mode):
+        raise InputError('data', f'{path} is not a regular file (a FIFO, device or socket is '
+                                 'never read)')
+
+
 def _check_members(path):
     """Refuse, before any array is allocated, members whose header asks for too much memory.
 
@@ -74,12 +92,18 @@ def _check_members(path):
     """
     try:
         with zipfile.ZipFile(os.fspath(path)) as archive:
+            if len(archive.infolist()) > MAX_MEMBERS:
+                raise InputError('data', f'{path} holds {len(archive.infolist())} members, more '
+                                         f'than the {MAX_MEMBERS} a probe file may')
             for info in archive.infolist():
                 key = info.filename[:-4] if info.filename.endswith('.npy') else info.filename
                 if info.file_size > MAX_MEMBER_BYTES:
                     raise InputError(key, f'{info.file_size} bytes exceed the limit of {MAX_MEMBER_BYTES}')
                 with archive.open(info) as member:
                     shape, dtype = _npy_header(member)
+                if dtype.hasobject:
+                    raise InputError(key, f'dtype {dtype} holds Python objects: a probe file holds '
+                                          'numbers and text only (pickles are never loaded)')
                 count = int(np.prod(shape, dtype=object)) if shape else 1
                 if count > MAX_VALUES or count * dtype.itemsize > 8 * MAX_VALUES:
                     raise InputError(key, f'shape {shape} of {dtype} holds {count} values, above the '

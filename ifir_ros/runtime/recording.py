@@ -18,9 +18,12 @@ bridge stamps with its clock), else (simulated time from 0, lockstep) the wall t
 sample plus the sample time since it.
 """
 import json
+import math
 import os
-from pathlib import Path
+from pathlib import Path, PurePath
 import shutil
+import stat
+import struct
 import time
 
 import numpy as np
@@ -28,6 +31,7 @@ import yaml
 
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.kinematics import JOINT_NAMES
+from ifir_ros.core.probe_data import MAX_VALUES
 
 __all__ = ['ProbeRecorder', 'read_probe_bag', 'TOPICS']
 
@@ -260,31 +264,33 @@ class ProbeRecorder:
 def read_probe_bag(path):
     """Read a probe bag directory into ``ProbeData``.
 
+    Every file is checked to be a regular file before it is opened (a FIFO would block the read
+    forever), ``metadata.yaml`` is parsed once with a bounded size, and each custom-data entry and
+    each message is checked before it is used, so a bad bag is one InputError, in bounded time.
+    Nothing in the directory is modified.
+
     Raises
     ------
     InputError
-        ``path`` when it is no readable bag; ``probe/u`` or ``probe/y`` when that topic is missing
-        or empty; ``probe/u`` when the two topics' lengths differ.
+        ``path`` when it is no readable bag (no directory, ``metadata.yaml`` or a listed storage
+        file missing, not a regular file, too large or not YAML); ``custom_data.ifir_meta`` (not a
+        JSON object), ``custom_data.ifir_ts`` (not a positive number) or ``custom_data.ifir_segments``
+        (not a JSON list of integers); ``probe/u`` or ``probe/y`` when that topic is missing, empty,
+        of another message type or holds messages of differing widths; ``probe/u`` when the two
+        topics' lengths differ; ``franka/joint_states`` / ``effort_controller/commands`` of
+        another type in a Cartesian record.
     """
-    from rosbags.rosbag2 import Reader
-    from rosbags.rosbag2.errors import ReaderError
     from ifir_ros.core.probe_data import ProbeData
     path = Path(path)
-    if not (path / 'metadata.yaml').is_file():
-        raise InputError('path', f'{path} is not a rosbag2 directory (no metadata.yaml)')
-    store = _typestore()
-    try:
-        with Reader(path) as reader:
-            custom = _custom_data(path)
-            meta = json.loads(custom.get('ifir_meta', '{}'))
-            data = _read_topics(reader, store, joints=meta.get('space') == 'cartesian')
-    except (ReaderError, OSError, KeyError, yaml.YAMLError) as exc:
-        raise InputError('path', f'not a readable rosbag2 directory: {exc}') from None
+    info = _bag_info(path)
+    custom = _custom_data(info)
+    meta = _custom_meta(custom)
+    data = _read_messages(path, joints=meta.get('space') == 'cartesian')
     u, y = data[TOPICS['u']], data[TOPICS['y']]
     if len(u) != len(y):
         raise InputError(_field(TOPICS['u']), f'{len(u)} messages on probe/u but {len(y)} on probe/y')
-    segments = np.array(json.loads(custom.get('ifir_segments', '[0]')), dtype=np.int64)
-    ts = float(custom['ifir_ts']) if 'ifir_ts' in custom else _period(data['stamps'])
+    segments = _custom_segments(custom)
+    ts = _custom_ts(custom) if 'ifir_ts' in custom else _period(data['stamps'])
     return ProbeData(u=np.vstack(u), y=np.vstack(y), ts=ts,
                      segments=segments[segments < len(u)], meta=meta, **_joint_record(data, len(u)))
 
@@ -301,10 +307,131 @@ def _joint_record(data, n):
     return {key: np.vstack(values) for key, values in record.items()}
 
 
-def _custom_data(path):
+# metadata.yaml grows by 174 bytes per 1 s MCAP file (measured, ProbeRecorder): an hour's probe
+# writes about 0.6 MiB. 16 MiB bounds the parse with a wide margin.
+MAX_METADATA_BYTES = 16 << 20
+_MESSAGE_CHARS = 300
+
+
+def _one_line(exc):
+    text = ' '.join(str(exc).split())
+    return text if len(text) <= _MESSAGE_CHARS else text[:_MESSAGE_CHARS] + '...'
+
+
+def _regular_file(path, what):
+    """Refuse ``path`` unless it is a regular file (followed through symlinks), before opening it."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        raise InputError('path', f'{what} {path}: {exc.strerror}') from None
+    if not stat.S_ISREG(mode):
+        raise InputError('path', f'{what} {path} is not a regular file (a FIFO, device or '
+                                 'directory is never read)')
+
+
+def _bag_info(path):
+    """The ``rosbag2_bagfile_information`` mapping of the bag at ``path``, every storage file it
+    lists checked to be a regular file inside the directory."""
+    if not path.is_dir():
+        raise InputError('path', f'{path} is not a rosbag2 directory')
+    meta_path = path / 'metadata.yaml'
+    if not os.path.lexists(meta_path):
+        raise InputError('path', f'{path} is not a rosbag2 directory (no metadata.yaml)')
+    _regular_file(meta_path, 'metadata')
+    try:
+        with open(meta_path, 'rb') as fh:
+            raw = fh.read(MAX_METADATA_BYTES + 1)
+    except OSError as exc:
+        raise InputError('path', f'cannot read {meta_path}: {exc.strerror}') from None
+    if len(raw) > MAX_METADATA_BYTES:
+        raise InputError('path', f'{meta_path} is larger than {MAX_METADATA_BYTES} bytes')
+    try:
+        doc = yaml.safe_load(raw.decode('utf-8'))
+    except UnicodeDecodeError as exc:
+        raise InputError('path', f'{meta_path} is not UTF-8 text (byte {exc.start})') from None
+    except yaml.YAMLError as exc:
+        raise InputError('path', f'{meta_path} is not valid YAML: {_one_line(exc)}') from None
+    except RecursionError:
+        raise InputError('path', f'{meta_path} nests too deeply') from None
+    info = doc.get('rosbag2_bagfile_information') if isinstance(doc, dict) else None
+    if not isinstance(info, dict):
+        raise InputError('path', f"{meta_path} has no 'rosbag2_bagfile_information' mapping")
+    files = info.get('relative_file_paths')
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        raise InputError('path', f"{meta_path}: 'relative_file_paths' is not a list of file names")
+    for name in files:
+        # rosbags opens each listed file by its base name inside the bag directory
+        _regular_file(path / PurePath(name).name, 'storage file')
+    return info
+
+
+def _custom_data(info):
     """The bag's custom_data dict (the Reader does not expose it)."""
-    info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    return dict(info.get('custom_data') or {})
+    custom = info.get('custom_data') or {}
+    if not isinstance(custom, dict):
+        raise InputError('custom_data', f'expected a mapping, got {type(custom).__name__}')
+    return custom
+
+
+def _custom_json(custom, key, default):
+    text = custom.get(key, default)
+    if not isinstance(text, str):
+        raise InputError(f'custom_data.{key}', f'expected a JSON string, got {type(text).__name__}')
+    if len(text) > MAX_METADATA_BYTES:
+        raise InputError(f'custom_data.{key}', f'{len(text)} characters exceed {MAX_METADATA_BYTES}')
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f'custom_data.{key}', f'not JSON: {exc}') from None
+    except RecursionError:
+        raise InputError(f'custom_data.{key}', 'JSON nests too deeply') from None
+
+
+def _custom_meta(custom):
+    meta = _custom_json(custom, 'ifir_meta', '{}')
+    if not isinstance(meta, dict):
+        raise InputError('custom_data.ifir_meta', f'JSON is not an object (a {type(meta).__name__})')
+    return meta
+
+
+def _custom_segments(custom):
+    segments = _custom_json(custom, 'ifir_segments', '[0]')
+    if (not isinstance(segments, list) or not segments
+            or not all(isinstance(s, int) and not isinstance(s, bool) for s in segments)):
+        raise InputError('custom_data.ifir_segments',
+                         f'expected a non-empty JSON list of sample indices, got {segments!r:.80}')
+    try:
+        return np.array(segments, dtype=np.int64)
+    except OverflowError:
+        raise InputError('custom_data.ifir_segments', 'an index exceeds 64 bits') from None
+
+
+def _custom_ts(custom):
+    """The sample period custom_data.ifir_ts: text of one finite number > 0 (the recorder writes
+    ``repr(ts)``); its range is ProbeData's to check."""
+    text = custom['ifir_ts']
+    try:
+        ts = float(text) if isinstance(text, (str, int, float)) and not isinstance(text, bool) else None
+    except ValueError:
+        ts = None
+    if ts is None or not math.isfinite(ts) or ts <= 0.0:
+        raise InputError('custom_data.ifir_ts', f'expected a sample period > 0 [s], got {text!r:.80}')
+    return ts
+
+
+def _read_messages(path, joints):
+    """``_read_topics`` of the bag at ``path``, with rosbags' own failures as one InputError."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.errors import ReaderError
+    store = _typestore()
+    try:
+        with Reader(path) as reader:
+            return _read_topics(reader, store, joints=joints)
+    except InputError:
+        raise
+    except (ReaderError, OSError, KeyError, ValueError, TypeError, AttributeError, IndexError,
+            EOFError, struct.error) as exc:
+        raise InputError('path', f'{path} is not a readable rosbag2 directory: {_one_line(exc)}') from None
 
 
 def _read_topics(reader, store, joints=False):
@@ -321,19 +448,53 @@ def _read_topics(reader, store, joints=False):
     if joints:
         wanted.update({TOPICS[key]: TOPICS[key] for key in ('joint_states', 'commands')})
     conns = [c for c in reader.connections if c.topic in wanted]
+    for conn in conns:
+        expected = _JS if wanted[conn.topic] == TOPICS['joint_states'] else _F64
+        if conn.msgtype != expected:
+            raise InputError(_field(wanted[conn.topic]), f'recorded as {conn.msgtype}, expected {expected}')
+    # values read per topic, bounded as ProbeData bounds each array (a joint state holds two)
+    values = {name: 0 for name in out}
     for conn, stamp, raw in reader.messages(connections=conns):
         name = wanted[conn.topic]
-        msg = store.deserialize_cdr(raw, conn.msgtype)
-        if name == TOPICS['joint_states']:
-            out[name].append((np.asarray(msg.position, float), np.asarray(msg.velocity, float)))
-            continue
-        out[name].append(np.asarray(msg.data, float))
+        sample = _decode(store, raw, conn.msgtype, name, len(out[name]))
+        values[name] += sum(len(v) for v in sample) if isinstance(sample, tuple) else len(sample)
+        limit = MAX_VALUES * (2 if name == TOPICS['joint_states'] else 1)
+        if values[name] > limit:
+            raise InputError(_field(name), f'more than {limit} values on the topic, above the '
+                                           'limit of a probe record')
+        out[name].append(sample)
         if name == TOPICS['u']:
             out['stamps'].append(stamp)
     for name in (TOPICS['u'], TOPICS['y']):
-        if not out[name]:
-            raise InputError(_field(name), 'topic has no messages')
+        _check_widths(name, out[name])
     return out
+
+
+def _decode(store, raw, msgtype, name, index):
+    """One message's values: ``data`` of a Float64MultiArray, (position, velocity) of a
+    JointState."""
+    from rosbags.serde import SerdeError
+    try:
+        msg = store.deserialize_cdr(raw, msgtype)
+    except (SerdeError, ValueError, TypeError, IndexError, KeyError, UnicodeDecodeError,
+            struct.error) as exc:
+        raise InputError(_field(name), f'message {index} is no {msgtype}: {_one_line(exc)}') from None
+    if name == TOPICS['joint_states']:
+        return np.asarray(msg.position, float), np.asarray(msg.velocity, float)
+    return np.asarray(msg.data, float)
+
+
+def _check_widths(name, messages):
+    """Every message of a signal topic holds the same, non-zero number of values."""
+    if not messages:
+        raise InputError(_field(name), 'topic has no messages')
+    width = len(messages[0])
+    if width == 0:
+        raise InputError(_field(name), 'message 0 holds no values')
+    for i, values in enumerate(messages):
+        if len(values) != width:
+            raise InputError(_field(name), f'message {i} holds {len(values)} values, message 0 '
+                                           f'holds {width}')
 
 
 def _field(topic):
@@ -342,7 +503,11 @@ def _field(topic):
 
 
 def _period(stamps):
-    """Median sample period [s] from ns stamps, rounded to 1 us."""
+    """Median sample period [s] from ns stamps, rounded to 1 us (a bag without custom_data)."""
     if len(stamps) < 2:
         return 0.001
-    return round(float(np.median(np.diff(stamps))) * 1e-9, 6)
+    period = round(float(np.median(np.diff(stamps))) * 1e-9, 6)
+    if period <= 0.0:
+        raise InputError(_field(TOPICS['u']), 'the log times do not advance: no sample period '
+                                              '(and no custom_data.ifir_ts)')
+    return period

@@ -203,8 +203,10 @@ class LinearJointSim:
 def step_run(plant, spec, model):
     """The velocity step through VelocityControllerRuntime in lockstep, scored as
     ``ifir_ros.experiment.run.evaluate`` does; returns (nrmse, t, r, y, tau, runtime)."""
+    # The paper's true step, unlimited, as the experiment configs feed it (reference_rate_limit).
     runtime = VelocityControllerRuntime(ControllerConfig(joints=('fr3_joint7',), mode=spec.kind,
-                                                         rate_hz=1.0 / spec.ts))
+                                                         rate_hz=1.0 / spec.ts,
+                                                         reference_rate_limit=False))
     runtime.load(spec)
     sim = LinearJointSim(plant)
     duration = STEP['duration']
@@ -376,3 +378,23 @@ def test_passive_ifir_beats_the_vrft_pid_on_a_step(name, trained):
         assert np.sqrt(np.mean((y[tail] - r[tail]) ** 2)) < 0.05 * STEP['amplitude'], key
     print(f'{name}: probe {case.seconds["probe"]:.1f} s, training {case.seconds["train"]:.1f} s')
     assert scores['ifir'] < scores['pid'], scores
+
+
+def test_eps_fallback_is_the_same_on_the_record_without_its_excitation_metadata(trained):
+    """The strip's ten-line record as a user's own (.npz of u, y, ts and a meta without
+    ``excitation``): its input's spectrum puts the band at the top line, 10 rad/s, below twice
+    M_r's 20 rad/s pole, so the eps rule takes the pid fallback with the same eps as the record
+    that names its lines, and the trained iFIR is that record's."""
+    case = trained('strip_1m')
+    named = case.res.report['eps']
+    meta = {k: v for k, v in case.data.meta.items() if k != 'excitation'}
+    bare = ProbeData(u=case.data.u, y=case.data.y, ts=case.data.ts, meta=meta)
+    res = train(bare, trainer_config(TRAINER))
+    eps = res.report['eps']
+    top = max(case.data.meta['excitation']['frequencies_rad_s'])
+    assert named['fallback'].startswith('pid (') and named['band']['source'] == 'metadata'
+    assert eps['fallback'].startswith('pid (') and 'candidates' not in eps
+    assert eps['band']['source'] == 'spectrum' and eps['band']['extrapolated'] is True
+    assert eps['band']['edge_rad_s'] == pytest.approx(top, abs=eps['band']['resolution_rad_s'])
+    assert eps['value'] == pytest.approx(named['value'], rel=1e-12)
+    assert np.allclose(res.specs['ifir'].H, case.res.specs['ifir'].H, rtol=1e-9, atol=1e-12)

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from ifir_ros.core import prediction, vrft
+from ifir_ros.core.probe_data import ProbeData
 from ifir_ros.core.reference import ReferenceModel
 from ifir_ros.core.training import train
 from ifir_ros.core.verify import verify_controller
@@ -65,6 +66,48 @@ def test_eps_rule_predicted_falls_back_to_the_pid_rule_when_the_lines_stop_below
     assert report['value'] == pytest.approx(0.5 * res.specs['pid'].passivity['bound'])
 
 
+def _without_lines(data):
+    """The same record as a user's own: u, y, ts and a meta that names no excitation."""
+    return ProbeData(u=data.u, y=data.y, ts=data.ts, segments=data.segments, meta={'robot': 'fr3'})
+
+
+def test_eps_rule_predicted_falls_back_on_a_record_without_lines_whose_spectrum_stops_below(data):
+    """Without its metadata the ten-line record's band comes from its input's spectrum: the top
+    line (10 rad/s, to the 0.31 rad/s bin), the same fallback and the same eps."""
+    cfg = config(passivity={'eps': 1e-4, 'eps_rule': 'predicted', 'eps_fraction': 0.5})
+    named, bare = train(data, cfg).report['eps'], train(_without_lines(data), cfg).report['eps']
+    top = max(data.meta['excitation']['frequencies_rad_s'])
+    assert named['band'] == {'source': 'metadata', 'edge_rad_s': pytest.approx(top),
+                             'loop_band_rad_s': pytest.approx(40.0), 'extrapolated': True}
+    assert bare['band']['source'] == 'spectrum' and bare['band']['extrapolated'] is True
+    assert bare['band']['edge_rad_s'] == pytest.approx(top, abs=bare['band']['resolution_rad_s'])
+    assert "the input's spectrum stops at" in bare['fallback'] and 'below twice' in bare['fallback']
+    assert 'candidates' not in bare and bare['value'] == pytest.approx(named['value'])
+
+
+def test_eps_rule_predicted_trusts_a_record_without_lines_whose_spectrum_covers_the_loop_band(wide_data):
+    """Lines to 60 rad/s, past twice M_r's pole, read off the spectrum: the candidates are tried as
+    with the metadata, and the same one is kept."""
+    cfg = config(passivity={'eps': 1e-4, 'eps_rule': 'predicted', 'eps_fractions': [0.25, 1.0, 3.0]})
+    named, bare = train(wide_data, cfg).report['eps'], train(_without_lines(wide_data), cfg).report['eps']
+    assert 'fallback' not in bare and len(bare['candidates']) == 3
+    assert bare['band']['source'] == 'spectrum' and bare['band']['extrapolated'] is False
+    assert bare['band']['edge_rad_s'] == pytest.approx(max(wide_data.meta['excitation']['frequencies_rad_s']),
+                                                       abs=bare['band']['resolution_rad_s'])
+    assert bare['value'] == pytest.approx(named['value'])
+
+
+def test_eps_rule_predicted_falls_back_when_the_spectrum_shows_no_excited_band():
+    """A record of the noise floor alone: nothing to judge eps on, so the pid rule, saying why."""
+    from ifir_ros.core.training import _band_below_the_loop
+    rng = np.random.default_rng(7)
+    u = rng.standard_normal((30000, 1))
+    noise = ProbeData(u=u, y=0.1 * rng.standard_normal(u.shape), ts=0.001, meta={})
+    band, why = _band_below_the_loop(noise, ReferenceModel.first_order(0.05))
+    assert band['edge_rad_s'] is None and band['extrapolated'] is True
+    assert 'no excited band' in why
+
+
 @pytest.mark.parametrize('fractions', [[], [0.5] * 17])
 def test_eps_rule_predicted_refuses_an_empty_or_long_candidate_list(wide_data, fractions):
     from ifir_ros.core.errors import InputError
@@ -100,3 +143,44 @@ def test_prediction_on_the_rigid_plant_equals_its_true_closed_loop(data):
     want = prediction.predict_nrmse(exact, specs, {'step': r}, model)['step']
     for name in specs:
         assert got[name] == pytest.approx(want[name], abs=1.5e-3)
+
+
+def test_the_report_names_the_band_source_and_marks_an_extrapolated_prediction(data):
+    """training.json's eps entry and the experiment report say where the band came from and its
+    edge; a prediction whose loop band lies beyond it is marked extrapolated, one that lies
+    inside it is not."""
+    from types import SimpleNamespace
+    from ifir_ros.experiment.report import EXTRAPOLATED_MARK, margin_line, prediction_lines
+    cfg = config(passivity={'eps': 1e-4, 'eps_rule': 'predicted', 'eps_fraction': 0.5})
+    report = train(_without_lines(data), cfg).report
+    edge = report['eps']['band']['edge_rad_s']
+    assert f'excited band edge {edge:.3g} rad/s, from the spectrum' in margin_line(report)
+    model = ReferenceModel.first_order(0.05)
+    setup = SimpleNamespace(phase=lambda which: {'payload': 'none', 'strip_length': 1.0, 'pose': 'home'})
+    for record, extrapolated in ((data, True), (_without_lines(data), True)):
+        band = prediction.prediction_band(record, model)
+        res = {'prediction_model': 'channels',
+               'rows': [{'profile': 'step', 'predicted': {'pid': 0.1, 'ifir': 0.2, 'ifir_unconstrained': None},
+                         'nrmse': {'pid': 0.1, 'ifir': 0.1, 'ifir_unconstrained': None},
+                         'prediction_band': band}]}
+        text = '\n'.join(prediction_lines(res, setup))
+        assert band['extrapolated'] is extrapolated
+        assert f'0.200{EXTRAPOLATED_MARK}' in text and 'the model extrapolates there' in text
+        assert ("metadata's lines" if record is data else "input's spectrum") in text
+    inside = prediction.prediction_band(data, ReferenceModel.first_order(0.5))     # pole 2 rad/s
+    assert inside['extrapolated'] is False and inside['loop_band_rad_s'] == pytest.approx(4.0)
+    res['rows'][0]['prediction_band'] = inside
+    text = '\n'.join(prediction_lines(res, setup))
+    assert EXTRAPOLATED_MARK not in text and 'inside it' in text
+
+
+def test_results_rows_carry_the_band_beside_the_contract_s_predicted(data):
+    """results.json keeps ``predicted`` as CONTRACTS.md fixes it (pid / ifir / ifir_unconstrained,
+    numbers or null) and adds the band it was identified on beside it."""
+    from ifir_ros.experiment.run import Outcome, load_setup, summary_rows
+    setup = load_setup('joint_nominal')
+    band = prediction.prediction_band(_without_lines(data), setup.model)
+    training = {'predicted': {'step': {'pid': 0.1, 'ifir': 0.2}}, 'prediction_band': band}
+    (row,) = summary_rows(Outcome(setup, None, {}, training, [], {}))
+    assert row['predicted'] == {'pid': 0.1, 'ifir': 0.2, 'ifir_unconstrained': None}
+    assert row['prediction_band'] == band and band['extrapolated'] is True

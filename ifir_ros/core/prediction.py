@@ -26,6 +26,9 @@ does.
 
 These are models of the channels u -> y alone. A Cartesian record that carries its joint record is
 predicted on the arm itself (``core/arm_model.py``), whose joints stick and break away.
+
+Either model is identified on the band the record excites (``core/excited_band.py``) and only
+extrapolated beyond it: ``prediction_band`` says whether the loop's band lies outside it.
 """
 from dataclasses import dataclass, replace
 
@@ -34,6 +37,7 @@ from scipy.linalg import expm
 
 from .controller_spec import make_controller
 from .errors import InputError
+from .excited_band import record_band
 from .gram import segment_starts
 from .metrics import nrmse
 
@@ -418,3 +422,31 @@ def predicted_step_nrmse(plant, spec, model, amplitude):
     value = predict_nrmse(plant, {'spec': spec}, {'step': r}, model)['step']['spec']
     return float('inf') if value is None else value
 
+
+# The loop's band: up to this multiple of M_r's fastest pole. The tracking error of a step is the
+# loop's deviation from M_r there (a first-order M_r is 3 dB down at its pole, 7 dB at twice it).
+LOOP_BAND_POLE_MULTIPLE = 2.0
+
+
+def loop_band(model):
+    """The band [rad/s] a loop that tracks M_r works in: ``LOOP_BAND_POLE_MULTIPLE`` times the
+    largest modulus of M_r's poles."""
+    return LOOP_BAND_POLE_MULTIPLE * float(np.max(np.abs(np.roots(model.den))))
+
+
+def prediction_band(data, model):
+    """The band a prediction on ``data`` was identified on, against the loop's band.
+
+    Returns
+    -------
+    dict
+        ``source`` ('metadata' or 'spectrum': ``excited_band.record_band``), ``edge_rad_s`` (None
+        when the spectrum shows no excited band), ``loop_band_rad_s`` (``loop_band``) and
+        ``extrapolated``: True where the excited band stops below the loop's band or is unknown.
+    """
+    band = record_band(data)
+    loop = loop_band(model)
+    entry = band.to_dict()
+    entry.update(loop_band_rad_s=loop,
+                 extrapolated=bool(band.edge_rad_s is None or band.edge_rad_s < loop))
+    return entry

@@ -162,24 +162,26 @@ def _matrix_note(matrix):
     return f'; margin fraction x (Kp + Kp\'), eigenvalues {np.round(np.linalg.eigvalsh(matrix), 4).tolist()}'
 
 
-def _lines_below_the_loop_band(data, model):
-    """Why the prediction cannot judge eps on this record ('' when it can).
+def _band_below_the_loop(data, model):
+    """(the record's band entry, why the prediction cannot judge eps on it: '' when it can).
 
     eps acts on Re C over all of [0, pi], and what it costs or buys shows up around the closed
-    loop's band, up to M_r's fastest pole. A probe whose lines stop below twice that (the paper's
-    ten lines end at 10 rad/s, M_r1's pole is 20 rad/s) leaves the model there to extrapolation:
-    on test/test_flexible_plant.py's strip it ranked the candidates wrongly (predicted 0.065 /
-    0.027 / 0.057 / 0.102 for fractions 0.5 / 1 / 2 / 4, true 0.036 / 0.043 / 0.066 / 0.084).
-    A record that names no lines is taken as it is.
+    loop's band, up to M_r's fastest pole. A probe whose excitation stops below twice that (the
+    paper's ten lines end at 10 rad/s, M_r1's pole is 20 rad/s) leaves the model there to
+    extrapolation: on test/test_flexible_plant.py's strip it ranked the candidates wrongly
+    (predicted 0.065 / 0.027 / 0.057 / 0.102 for fractions 0.5 / 1 / 2 / 4, true 0.036 / 0.043 /
+    0.066 / 0.084). The band is the record's named lines, or for a record that names none its
+    input's spectrum (``prediction.prediction_band``); a spectrum with no excited band cannot judge
+    eps either.
     """
-    lines = (data.meta.get('excitation') or {}).get('frequencies_rad_s')
-    if not lines:
-        return ''
-    fastest = float(np.max(np.abs(np.roots(model.den))))
-    if max(lines) >= 2.0 * fastest:
-        return ''
-    return (f"the probe's lines stop at {max(lines):.3g} rad/s, below twice M_r's fastest pole "
-            f'({fastest:.3g} rad/s)')
+    band = prediction.prediction_band(data, model)
+    if not band['extrapolated']:
+        return band, ''
+    twice = f"twice M_r's fastest pole ({band['loop_band_rad_s'] / 2:.3g} rad/s)"
+    if band['edge_rad_s'] is None:
+        return band, f"the input's spectrum shows no excited band ({band['reason']}), none up to {twice}"
+    where = "the probe's lines stop" if band['source'] == 'metadata' else "the input's spectrum stops"
+    return band, f"{where} at {band['edge_rad_s']:.3g} rad/s, below {twice}"
 
 
 def _pid_scaled_margin(config, pid, fraction):
@@ -206,10 +208,11 @@ def _train_ifir_by_prediction(data, model, pid, pid_rule, gram, fit_gram, config
     if not 1 <= len(fractions) <= MAX_EPS_CANDIDATES:
         raise InputError('passivity.eps_fractions', f'needs 1 to {MAX_EPS_CANDIDATES} fractions, got '
                                                     f'{len(fractions)}')
-    short = _lines_below_the_loop_band(data, model)
+    band, short = _band_below_the_loop(data, model)
     if short:
         eps, matrix = pid_rule
-        report['eps'].update({'rule': 'predicted', 'value': float(eps), 'fallback': f'pid ({short})'})
+        report['eps'].update({'rule': 'predicted', 'value': float(eps), 'fallback': f'pid ({short})',
+                              'band': band})
         say(f'eps: {eps:.4g} by the pid rule: {short}' + _matrix_note(matrix))
         return _train_ifir('ifir', gram, fit_gram, config, True, eps, stage_times, cond, ridge, say,
                            matrix=matrix), None
@@ -243,7 +246,8 @@ def _train_ifir_by_prediction(data, model, pid, pid_rule, gram, fit_gram, config
     score, chosen, spec = best
     eps = chosen['eps']
     seconds = time.perf_counter() - t0
-    report['eps'] = {'rule': 'predicted', 'value': eps, 'candidates': tried, 'seconds': round(seconds, 4)}
+    report['eps'] = {'rule': 'predicted', 'value': eps, 'candidates': tried, 'seconds': round(seconds, 4),
+                     'band': band}
     if 'margin_eigenvalues' in chosen:
         report['eps']['margin_eigenvalues'] = chosen['margin_eigenvalues']
     spec.training['eps_selection_seconds'] = round(seconds, 4)

@@ -33,7 +33,8 @@ def results_json(outcome):
                              'min_eig_F': s.passivity.get('min_eig_F'), 'bound': s.passivity.get('bound')}
                          for n, s in outcome.specs.items()},
            'bode': bode_table(outcome), 'wall_seconds': {k: round(v, 2) for k, v in outcome.wall.items()},
-           'prediction_model': outcome.training.get('prediction_model')}
+           'prediction_model': outcome.training.get('prediction_model'),
+           'prediction_fallback': outcome.training.get('prediction_fallback')}
     return res
 
 
@@ -141,6 +142,10 @@ def _margin_text(eps):
         text += f', the lowest predicted step NRMSE of {len(eps["candidates"])} candidates'
     if 'fallback' in eps:
         text += f', fallback: {eps["fallback"]}'
+    if eps.get('band'):
+        band = eps['band']
+        edge = 'none' if band['edge_rad_s'] is None else f'{band["edge_rad_s"]:.3g} rad/s'
+        text += f'; excited band edge {edge}, from the {band["source"]}'
     text += ')'
     if 'margin_eigenvalues' in eps:
         text += (", held as F(θ) ⪰ f (Kp + Kp′) of the VRFT PID, eigenvalues "
@@ -188,17 +193,21 @@ def prediction_lines(res, setup):
     """The NRMSE the trainer predicted from the probe data beside what the simulation measured."""
     arm = res.get('prediction_model') == 'arm'
     lines = ['## Predicted before the evaluation (from the probe data alone)', '',
-             (ARM_MODEL_TEXT if arm else CHANNEL_MODEL_TEXT) + changed_load_caveat(setup, arm), '',
+             (ARM_MODEL_TEXT if arm else CHANNEL_MODEL_TEXT) + changed_load_caveat(setup, arm) +
+             (f' The channel model predicts this Cartesian record: {res["prediction_fallback"]}.'
+              if res.get('prediction_fallback') else ''), '',
+             *band_lines(res),
              '| profile | PID predicted | PID measured | iFIR predicted | iFIR measured | '
              'iFIR unconstrained predicted | measured |', '|' + '---|' * 7]
     warnings = []
     for row in res['rows']:
         pr, n = row.get('predicted', {}), row['nrmse']
+        mark = EXTRAPOLATED_MARK if (row.get('prediction_band') or {}).get('extrapolated') else ''
 
         def cell(c):
             if c not in pr or (pr[c] is None and n[c] is None):
                 return '—'
-            return 'unstable' if pr[c] is None else _fmt(pr[c])
+            return 'unstable' if pr[c] is None else _fmt(pr[c]) + mark
         lines.append(f'| {row["profile"]} | {cell("pid")} | {_fmt(n["pid"])} | {cell("ifir")} | '
                      f'{_fmt(n["ifir"])} | {cell("ifir_unconstrained")} | {_fmt(n["ifir_unconstrained"])} |')
         if pr.get('pid') is not None and n['ifir'] is not None and (pr.get('ifir') is None
@@ -206,6 +215,33 @@ def prediction_lines(res, setup):
             warnings.append(f'**Warning:** the passive iFIR was predicted to lose to the PID on '
                             f'`{row["profile"]}`.')
     return lines + ([''] + warnings if warnings else [])
+
+
+# Marks a predicted value whose loop band lies outside the band the record excites.
+EXTRAPOLATED_MARK = ' (extrapolated)'
+
+
+def band_lines(res):
+    """The band the prediction's model was identified on, against the loop's band ([] when the
+    results carry none)."""
+    band = next((row['prediction_band'] for row in res['rows'] if row.get('prediction_band')), None)
+    if band is None:
+        return []
+    return [band_text(band) + (' Each predicted value below is therefore marked extrapolated.'
+                               if band['extrapolated'] else ''), '']
+
+
+def band_text(band):
+    """One sentence: the record's excited band, where it was read, and whether the loop's band
+    (``prediction.loop_band``) lies inside it."""
+    source = ("its excitation metadata's lines" if band['source'] == 'metadata'
+              else "its input's spectrum against the noise floor")
+    loop = f"the loop's band (twice M_r's fastest pole) reaches {band['loop_band_rad_s']:.3g} rad/s"
+    if band['edge_rad_s'] is None:
+        return f'The record shows no excited band ({source}); {loop}, so the model extrapolates there.'
+    where = 'inside it' if not band['extrapolated'] else 'beyond it: the model extrapolates there'
+    return (f"The model was identified on the record's excited band, up to {band['edge_rad_s']:.3g} rad/s "
+            f'(from {source}); {loop}, {where}.')
 
 
 def changed_load_caveat(setup, arm=False):

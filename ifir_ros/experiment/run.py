@@ -305,7 +305,8 @@ def prepare_controllers(setup, out_dir, say=print, cache=None):
             cache[key] = (data, specs, training, plant)
     wall['probe_and_train'] = time.perf_counter() - t0
     t1 = time.perf_counter()
-    training['predicted'], training['prediction_model'] = predict(setup, data, specs, plant)
+    training['predicted'], training['prediction_model'] = predict(setup, data, specs, plant, training)
+    training['prediction_band'] = prediction.prediction_band(data, setup.model)
     wall['predict'] = time.perf_counter() - t1
     for profile, values in training['predicted'].items():
         say(f'predicted {profile}: ' + '  '.join(f'{n}: ' + ('unstable' if v is None else f'nrmse {v:.3f}')
@@ -316,20 +317,31 @@ def prepare_controllers(setup, out_dir, say=print, cache=None):
     return data, specs, training, wall
 
 
-def predict(setup, data, specs, plant=None):
+def predict(setup, data, specs, plant=None, notes=None):
     """Predicted NRMSE per non-Bode profile and controller, from the probe data alone.
 
     A Cartesian record with its joint record is predicted on its arm model (``core/arm_model.py``),
-    run from the evaluation's start pose with the controller's pose task; any other record on the
-    channel model (``plant``, or fitted here to ``data``: ``core/prediction.py``). Both models are at
-    the record's own period (1 kHz), so the references are the evaluation's own profiles sampled
-    there, and each controller runs with the runtime's timing.
+    run from the evaluation's start pose with the controller's pose task; any other record, and one
+    whose joint record cannot identify the arm, on the channel model (``plant``, or fitted here to
+    ``data``: ``core/prediction.py``). Both models are at the record's own period (1 kHz), so the
+    references are the evaluation's own profiles sampled there, and each controller runs with the
+    runtime's timing.
+
+    Parameters
+    ----------
+    notes : dict, optional
+        Gets ``prediction_fallback``, the arm model's refusal, when the channel model predicts a
+        Cartesian record in its place.
 
     Returns
     -------
     (dict profile -> {name: NRMSE or None}, model) : model is 'arm' or 'channels'.
     """
-    arm = prediction_arm(setup, data)
+    arm, refusal = prediction_arm(setup, data)
+    if notes is not None:
+        notes.pop('prediction_fallback', None)      # a cached training's note is of its own run
+        if refusal is not None:
+            notes['prediction_fallback'] = refusal
     if arm is None and plant is None:
         plant = prediction.line_corrected_plant(data)
     ts = data.ts
@@ -345,14 +357,18 @@ def predict(setup, data, specs, plant=None):
 
 
 def prediction_arm(setup, data):
-    """(ArmModel, evaluation start pose, the controller's pose-task gains), or None when the
-    experiment is not Cartesian or the record has no joint record."""
+    """((ArmModel, evaluation start pose, the controller's pose-task gains), None), or None and why
+    not: no reason when the experiment is not Cartesian or the record has no joint record,
+    ``arm model refused: field: reason`` when the joint record cannot identify the arm."""
     if setup.exp['space'] != 'cartesian' or not data.has_joint_record:
-        return None
+        return None, None
     from sim_bridge.state import named_poses
-    model = arm_model.identify_arm(data)
+    try:
+        model = arm_model.identify_arm(data)
+    except InputError as err:
+        return None, f'arm model refused: {err}'
     q0 = named_poses()[setup.exp['eval.pose']]
-    return model, q0, controller_config(dict(setup.controller)).task_gains
+    return (model, q0, controller_config(dict(setup.controller)).task_gains), None
 
 
 def _ifir_predicted_to_lose(values):
@@ -410,7 +426,8 @@ def summary_rows(outcome):
         predicted = outcome.training.get('predicted', {}).get(profile, {})
         row = {'case': exp['case'], 'profile': profile, 'nrmse': nrmse_, 'improvement_pct': imp,
                'stable': stable,
-               'predicted': {c: predicted.get(c) for c in ('pid', 'ifir', 'ifir_unconstrained')}}
+               'predicted': {c: predicted.get(c) for c in ('pid', 'ifir', 'ifir_unconstrained')},
+               'prediction_band': outcome.training.get('prediction_band')}
         if profile in paper:
             i = paper[profile]
             row['paper'] = {'pid': _at(exp['paper.pid'], i), 'ifir': _at(exp['paper.ifir'], i),

@@ -79,10 +79,15 @@ class Supervisor:
         Node output goes to ``log_dir/<name>.log`` (default: inherited stdout / stderr).
     grace : float
         [s] between SIGINT and SIGKILL when stopping.
+    ros_args : dict, optional
+        ``{name: [ros args]}`` appended to node ``name``'s command line after its parameter file
+        (``-p NAME:=VALUE`` overrides).
     """
 
-    def __init__(self, params_file, nodes=(), env=None, log=print, log_dir=None, grace=STOP_GRACE):
+    def __init__(self, params_file, nodes=(), env=None, log=print, log_dir=None, grace=STOP_GRACE,
+                 ros_args=None):
         self.params_file = params_file
+        self.ros_args = dict(ros_args or {})
         self.nodes = list(nodes)
         self.env = graph_env() if env is None else env
         self.log = log
@@ -117,8 +122,9 @@ class Supervisor:
         # Under normal scheduling whatever the supervisor's own (a benchmark's listener runs at
         # SCHED_FIFO): inherited, the nodes' start-up and the helpers they spawn ran as realtime
         # work, enough to trip the kernel's RT throttling and stall the nodes' loops.
-        self.procs[name] = subprocess.Popen(node_command(name, self.params_file), env=self.env,
-                                            stdout=out, stderr=subprocess.STDOUT if out else None,
+        argv = node_command(name, self.params_file, self.ros_args.get(name, ()))
+        self.procs[name] = subprocess.Popen(argv, env=self.env, stdout=out,
+                                            stderr=subprocess.STDOUT if out else None,
                                             start_new_session=True, preexec_fn=leave_realtime)
         self.log(f'[ifir_launch] started {name} (pid {self.procs[name].pid})')
         return self.procs[name]

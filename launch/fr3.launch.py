@@ -1,57 +1,109 @@
 """The trained controller on a real FR3, beside franka_bringup (docs/ros_machine.md).
 
 Start franka_bringup first (it runs the controller_manager, the joint_state_broadcaster remapped
-to ``franka/joint_states`` at 1 kHz, and no effort controller), then:
+to ``franka/joint_states`` at 1 kHz, and no effort controller), then, with the same
+``namespace``, ``arm_prefix`` and ``robot_type`` as franka_bringup:
 
     ros2 launch ifir_ros fr3.launch.py controller_file:=$PWD/controllers/ifir.yaml
+    ros2 launch ifir_ros fr3.launch.py namespace:=NS1 arm_prefix:=left controller_file:=...
 
-This spawns ``effort_controller`` (effort_controllers/JointGroupEffortController on
-fr3_joint1..7, from ``config/franka/effort_controller.yaml``) into the running
-controller_manager, and starts the ``controller`` node with ``config/franka/fr3_controller.yaml``
-(or ``params_file:=``). The node publishes ``effort_controller/commands`` at 200 Hz.
+This spawns ``effort_controller`` (effort_controllers/JointGroupEffortController, from
+``config/franka/effort_controller.yaml``, keyed ``/**`` as franka_bringup's controllers.yaml so
+that a namespaced controller_manager accepts it) into the running controller_manager
+(``<namespace>/controller_manager``), on the joints franka_description names:
+``{arm_prefix}_{robot_type}_joint1..7``, or ``{robot_type}_joint1..7`` without a prefix; the
+spawner passes them to the controller as ``-p joints:=[...]``, which overrides the file's
+``fr3_joint1..7``. It starts the ``controller`` node in ``namespace`` with
+``config/franka/fr3_controller.yaml`` (or ``params_file:=``) and the same ``arm_prefix`` and
+``robot_type`` as parameters: the node then reads those joint names from ``franka/joint_states``,
+and its ``joints`` parameter names them the same way. The node publishes
+``effort_controller/commands`` at 200 Hz.
 
 The spawner stays alive (``--unload-on-kill``): when the controller node exits for any reason,
 launch stops the spawner, which deactivates and unloads effort_controller, so the last torque is
 not held. If the spawner exits (spawning failed), launch stops the controller node. Neither covers
-a controller node that hangs without exiting, nor ``ros2 launch`` itself being killed: read "What
-protects the robot" in docs/ros_machine.md before running this.
+a controller node that hangs without exiting, nor ``ros2 launch`` itself being killed (SIGTERM
+leaves the nodes running): read "What protects the robot" in docs/ros_machine.md before running
+this.
+
+Exit code: ``Shutdown`` alone makes ``ros2 launch`` return 0 whatever the node's exit code (Jazzy's
+``LaunchService.run_async`` returns 0 after any shutdown event, with or without a reason). It
+returns 1 when an event handler raises: ``run_async`` catches the exception, logs it, shuts the
+launch down and sets its return code to 1. So ``_required`` raises for a node that exits with a
+non-zero code, and only asks for the shutdown for a clean exit.
 """
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, Shutdown
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
+
+
+def _required(event, context):
+    """``on_exit`` of a required node: stop the graph; fail the launch when the node failed."""
+    if event.returncode != 0:
+        raise RuntimeError(f'required node {event.process_name} exited with code {event.returncode}')
+    return [Shutdown(reason=f'required node {event.process_name} exited')]
+
+
+def _text(argument):
+    """A launch argument as a string parameter (launch_ros would read ``1`` as an integer)."""
+    return ParameterValue(LaunchConfiguration(argument), value_type=str)
+
+
+def _spawner(context):
+    """The effort_controller spawner on the joints of ``arm_prefix`` and ``robot_type``."""
+    from ifir_ros.nodes.common import franka_joint_names   # the node's own rule, one home
+    joints = franka_joint_names(LaunchConfiguration('arm_prefix').perform(context),
+                                LaunchConfiguration('robot_type').perform(context))
+    effort_params = PathJoinSubstitution(
+        [FindPackageShare('ifir_ros'), 'config', 'franka', 'effort_controller.yaml'])
+    return [Node(package='controller_manager', executable='spawner',
+                 namespace=LaunchConfiguration('namespace'),
+                 arguments=['effort_controller',
+                            '--param-file', effort_params,
+                            '--controller-ros-args', f'-p joints:=[{",".join(joints)}]',
+                            '--controller-manager', LaunchConfiguration('controller_manager'),
+                            '--controller-manager-timeout', '30',
+                            '--unload-on-kill'],
+                 condition=IfCondition(LaunchConfiguration('spawn_effort_controller')),
+                 output='screen', on_exit=_required)]
 
 
 def generate_launch_description():
     params_file = LaunchConfiguration('params_file')
-    effort_params = PathJoinSubstitution(
-        [FindPackageShare('ifir_ros'), 'config', 'franka', 'effort_controller.yaml'])
     return LaunchDescription([
         DeclareLaunchArgument(
             'params_file',
             default_value=PathJoinSubstitution(
                 [FindPackageShare('ifir_ros'), 'config', 'franka', 'fr3_controller.yaml']),
-            description='ROS parameter file with a controller section (realtime, joint names fr3_*)'),
+            description='ROS parameter file with a controller section (realtime; its joints '
+                        'named as arm_prefix and robot_type name them)'),
         DeclareLaunchArgument(
             'controller_file', default_value='controllers/ifir.yaml',
             description='trained controller YAML (an absolute path is safest)'),
         DeclareLaunchArgument(
-            'controller_manager', default_value='/controller_manager',
-            description="franka_bringup's controller_manager node"),
+            'namespace', default_value='',
+            description="franka_bringup's namespace: the controller node and the spawner run in it"),
+        DeclareLaunchArgument(
+            'arm_prefix', default_value='',
+            description="franka_bringup's arm_prefix (joints {arm_prefix}_{robot_type}_jointN)"),
+        DeclareLaunchArgument(
+            'robot_type', default_value='fr3',
+            description="franka_bringup's robot_type (the controller's kinematics are the FR3's)"),
+        DeclareLaunchArgument(
+            'controller_manager', default_value='controller_manager',
+            description="franka_bringup's controller_manager node (relative: in namespace)"),
         DeclareLaunchArgument(
             'spawn_effort_controller', default_value='true',
             description='load and activate effort_controller (false if it is already active)'),
-        Node(package='controller_manager', executable='spawner',
-             arguments=['effort_controller',
-                        '--param-file', effort_params,
-                        '--controller-manager', LaunchConfiguration('controller_manager'),
-                        '--controller-manager-timeout', '30',
-                        '--unload-on-kill'],
-             condition=IfCondition(LaunchConfiguration('spawn_effort_controller')),
-             output='screen', on_exit=Shutdown()),
+        OpaqueFunction(function=_spawner),
         Node(package='ifir_ros', executable='ifir_controller', name='controller',
-             parameters=[params_file, {'controller_file': LaunchConfiguration('controller_file')}],
-             output='screen', on_exit=Shutdown()),
+             namespace=LaunchConfiguration('namespace'),
+             parameters=[params_file, {'controller_file': LaunchConfiguration('controller_file'),
+                                       'arm_prefix': _text('arm_prefix'),
+                                       'robot_type': _text('robot_type')}],
+             output='screen', on_exit=_required),
     ])

@@ -86,14 +86,37 @@ def read_launch(path):
             nodes.append({'package': kw['package'].value, 'executable': kw['executable'].value,
                           'name': getattr(kw.get('name'), 'value', None),
                           'parameters': kw.get('parameters'), 'arguments': args,
-                          'shutdown_on_exit': isinstance(kw.get('on_exit'), ast.Call)
-                          and _call_name(kw['on_exit']) == 'Shutdown'})
+                          'namespace': kw.get('namespace'),
+                          'on_exit': getattr(kw.get('on_exit'), 'id', None)})
         elif name == 'PathJoinSubstitution' and _share_path(call):
             shares.append(_share_path(call))
         elif name == 'DeclareLaunchArgument':
             defaults[call.args[0].value] = kw.get('default_value')
-    functions = {f.name for f in tree.body if isinstance(f, ast.FunctionDef)}
+    functions = {f.name: f for f in tree.body if isinstance(f, ast.FunctionDef)}
     return {'nodes': nodes, 'shares': shares, 'defaults': defaults, 'functions': functions}
+
+
+class _Shutdown:
+    """Stands in for launch.actions.Shutdown (launch is not installable here)."""
+
+    def __init__(self, reason='reason not given'):
+        self.reason = reason
+
+
+class _Exited:
+    """Stands in for launch.events.process.ProcessExited."""
+
+    def __init__(self, returncode, process_name='controller-2'):
+        self.returncode, self.process_name = returncode, process_name
+
+
+def exit_handler(path, name):
+    """The launch file's function ``name``, compiled alone with the stand-in Shutdown."""
+    launch = read_launch(path)
+    module = ast.Module(body=[launch['functions'][name]], type_ignores=[])
+    scope = {'Shutdown': _Shutdown}
+    exec(compile(module, str(path), 'exec'), scope)
+    return scope[name]
 
 
 def default_params_file(launch):
@@ -153,8 +176,79 @@ def test_fr3_launch_spawns_the_shipped_effort_controller():
     # the controller node exits, and stops the node when the spawner exits.
     assert any(isinstance(a, ast.Constant) and a.value == '--unload-on-kill'
                for a in spawner['arguments'])
-    assert all(n['shutdown_on_exit'] for n in launch['nodes'])
-    assert 'effort_controller' in yaml.safe_load(EFFORT_YAML.read_text())
+    assert all(n['on_exit'] == '_required' for n in launch['nodes'])
+    assert 'effort_controller' in yaml.safe_load(EFFORT_YAML.read_text())['/**']
+
+
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
+def test_every_required_node_fails_the_launch_when_it_fails(path):
+    """Each node's ``on_exit`` is the file's ``_required``: a clean exit asks for the shutdown (as
+    ``Shutdown()`` did); a non-zero exit raises, which Jazzy's LaunchService.run_async turns into
+    return code 1 of ``ros2 launch`` (a Shutdown event alone leaves it 0)."""
+    launch = read_launch(path)
+    assert launch['nodes'] and all(n['on_exit'] == '_required' for n in launch['nodes'])
+    required = exit_handler(path, '_required')
+    actions = required(_Exited(0), None)
+    assert [type(a) for a in actions] == [_Shutdown] and 'controller-2' in actions[0].reason
+    for code in (2, 1, -9):
+        with pytest.raises(RuntimeError, match=f'controller-2 exited with code {code}'):
+            required(_Exited(code), None)
+    # The file says which launch behaviour it relies on.
+    assert 'LaunchService.run_async' in ast.get_docstring(ast.parse(path.read_text()))
+
+
+def _controller_manager_accepts(doc, controller, namespace):
+    """Whether Jazzy's spawner takes ``controller``'s section from a parameter file ``doc``
+    when it runs in ``namespace``: a bare ``controller:`` key only in the root namespace, else
+    ``/ns/controller``, ``/**/controller`` or ``/**: {controller: ...}`` (controller_manager's
+    ``get_params_files_with_controller_parameters``)."""
+    ns_key = f'/{controller}' if namespace == '/' else f'{namespace}/{controller}'
+    if controller in doc:
+        return namespace == '/'
+    return (ns_key in doc or f'/**/{controller}' in doc or f'/**{ns_key}' in doc
+            or controller in doc.get('/**', {}))
+
+
+@pytest.mark.parametrize('namespace', ['/', '/NS1', '/left/arm'])
+def test_effort_controller_file_is_accepted_in_any_namespace(namespace):
+    doc = yaml.safe_load(EFFORT_YAML.read_text())
+    assert _controller_manager_accepts(doc, 'effort_controller', namespace)
+    # The rule the test applies refuses the old file's form under a namespace.
+    bare = {'effort_controller': doc['/**']['effort_controller']}
+    assert _controller_manager_accepts(bare, 'effort_controller', namespace) == (namespace == '/')
+
+
+def test_fr3_launch_runs_both_nodes_in_the_bringup_namespace():
+    launch = read_launch(REPO / 'launch' / 'fr3.launch.py')
+    assert launch['defaults']['namespace'].value == ''
+    for node in launch['nodes']:
+        ns = node['namespace']
+        assert _call_name(ns) == 'LaunchConfiguration' and ns.args[0].value == 'namespace', node
+    # Relative, so the spawner resolves it in its namespace (<namespace>/controller_manager).
+    assert launch['defaults']['controller_manager'].value == 'controller_manager'
+
+
+def test_fr3_launch_names_the_joints_as_franka_bringup():
+    """arm_prefix and robot_type reach the controller node as parameters, and the spawner gives
+    effort_controller the same joints through franka_joint_names."""
+    from ifir_ros.nodes.common import franka_joint_names
+    path = REPO / 'launch' / 'fr3.launch.py'
+    launch = read_launch(path)
+    assert launch['defaults']['arm_prefix'].value == ''
+    assert launch['defaults']['robot_type'].value == 'fr3'
+    controller, = [n for n in launch['nodes'] if n['executable'] == 'ifir_controller']
+    overrides = [d for d in controller['parameters'].elts if isinstance(d, ast.Dict)]
+    keys = {k.value: v for d in overrides for k, v in zip(d.keys, d.values)}
+    for name in ('arm_prefix', 'robot_type'):
+        assert _call_name(keys[name]) == '_text' and keys[name].args[0].value == name
+    spawner, = [n for n in launch['nodes'] if n['executable'] == 'spawner']
+    flags = [a.value for a in spawner['arguments'] if isinstance(a, ast.Constant)]
+    assert '--controller-ros-args' in flags
+    assert 'franka_joint_names' in ast.unparse(launch['functions']['_spawner'])
+    # What the spawner's joints argument is for a prefixed arm (the f-string of _spawner, evaluated).
+    joints = franka_joint_names('left', 'fr3')
+    assert f'-p joints:=[{",".join(joints)}]' == '-p joints:=[' + ','.join(
+        f'left_fr3_joint{i}' for i in range(1, 8)) + ']'
 
 
 # ------------------------------------------------------------------ franka_ros2 configuration
@@ -181,8 +275,8 @@ def controller_node_interface():
 
 def test_effort_controller_config_matches_the_controller_node(controller_node_interface):
     doc = yaml.safe_load(EFFORT_YAML.read_text())
-    assert list(doc) == ['effort_controller']
-    params = doc['effort_controller']['ros__parameters']
+    assert list(doc) == ['/**'] and list(doc['/**']) == ['effort_controller']
+    params = doc['/**']['effort_controller']['ros__parameters']
     assert params['type'] == 'effort_controllers/JointGroupEffortController'
     assert params['update_rate'] == 1000
     iface = controller_node_interface
@@ -201,11 +295,76 @@ def test_fr3_parameter_file_is_valid_for_rcl_and_the_controller_schema():
                                         allow_unknown=ROS_BUILTIN)
     assert values['time_mode'] == 'realtime' and not values['allow_non_passive']
     assert set(values['joints']) <= set(yaml.safe_load(EFFORT_YAML.read_text())
-                                        ['effort_controller']['ros__parameters']['joints'])
+                                        ['/**']['effort_controller']['ros__parameters']['joints'])
     rcl_fr3 = parameter_dict_from_yaml_file(str(FR3_YAML))
-    rcl_effort = parameter_dict_from_yaml_file(str(EFFORT_YAML))
     assert parameter_value_to_python(rcl_fr3['use_sim_time'].value) is False
-    assert parameter_value_to_python(rcl_effort['joints'].value) == [f'fr3_joint{i}' for i in range(1, 8)]
+    # rcl's own YAML reader (what a controller node started with this file gets), in a namespace.
+    import rclpy
+    context = rclpy.Context()
+    rclpy.init(args=['--ros-args', '--params-file', str(EFFORT_YAML)], context=context)
+    try:
+        node = rclpy.create_node('effort_controller', namespace='/NS1', context=context,
+                                 automatically_declare_parameters_from_overrides=True)
+        assert node.get_parameter('joints').value == [f'fr3_joint{i}' for i in range(1, 8)]
+        assert node.get_parameter('type').value == 'effort_controllers/JointGroupEffortController'
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def test_joint_names_follow_franka_description():
+    from ifir_ros.core.errors import InputError
+    from ifir_ros.nodes.common import JointNameMap, franka_joint_names
+    from ifir_ros.runtime.controller import joint_state_by_name
+    assert franka_joint_names() == tuple(f'fr3_joint{i}' for i in range(1, 8))
+    assert franka_joint_names('left', 'fr3') == tuple(f'left_fr3_joint{i}' for i in range(1, 8))
+    for prefix in ('1arm', 'a b', '/ns'):
+        with pytest.raises(InputError, match='arm_prefix'):
+            franka_joint_names(prefix)
+    with pytest.raises(InputError, match='robot_type'):
+        franka_joint_names('', 'fer')
+    names = JointNameMap('left')
+    assert names.inward(['left_fr3_joint7', 'left_fr3_joint2']) == ['fr3_joint7', 'fr3_joint2']
+    assert names.outward(['fr3_joint7']) == ['left_fr3_joint7']
+    # Another arm's joint (or the unprefixed name) is never taken for this arm's.
+    for other in ('fr3_joint7', 'right_fr3_joint7'):
+        with pytest.raises(InputError, match='unknown joint'):
+            names.inward([other])
+    # A JointState of the prefixed arm, in any order and with the fingers: joint N is index N-1.
+    order = [6, 0, 3, 1, 5, 2, 4]
+    msg_names = [names.names[i] for i in order] + ['left_fr3_finger_joint1']
+    q, dq = joint_state_by_name(msg_names, [0.1 * (i + 1) for i in order] + [0.04],
+                                [-(i + 1.0) for i in order] + [0.0], names.names)
+    assert q == pytest.approx([0.1 * (i + 1) for i in range(7)])
+    assert dq == pytest.approx([-(i + 1.0) for i in range(7)])
+    with pytest.raises(InputError):
+        joint_state_by_name([f'fr3_joint{i}' for i in range(1, 8)], [0.0] * 7, [0.0] * 7,
+                            names.names)
+
+
+def test_controller_node_takes_prefixed_joint_names():
+    code = ('import json, rclpy\n'
+            'from ifir_ros.nodes.controller import ControllerNode\n'
+            "rclpy.init(args=['--ros-args', '-p', 'mode:=hold', '-p', 'arm_prefix:=left',\n"
+            "                 '-p', 'joints:=[left_fr3_joint6, left_fr3_joint7]'])\n"
+            'node = ControllerNode()\n'
+            "print(json.dumps({'param': node.get_parameter('joints').value,\n"
+            "                  'runtime': list(node.runtime.config.joints)}))\n"
+            'node.destroy_node()\n'
+            'rclpy.try_shutdown()\n')
+    env = dict(os.environ, PYTHONPATH=str(REPO), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got == {'param': ['left_fr3_joint6', 'left_fr3_joint7'],
+                   'runtime': ['fr3_joint6', 'fr3_joint7']}
+    # The unprefixed name is refused for a prefixed arm: exit 2, naming joints.
+    out = subprocess.run([sys.executable, '-m', 'ifir_ros.nodes.controller', '--ros-args',
+                          '-p', 'mode:=hold', '-p', 'arm_prefix:=left', '-p', 'joints:=[fr3_joint7]'],
+                         env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert "refusing parameter joints: unknown joint 'fr3_joint7'" in out.stdout + out.stderr
 
 
 # ------------------------------------------------------------------ the install route itself

@@ -96,3 +96,59 @@ def test_nodes_start_under_normal_scheduling_whatever_the_supervisor_runs_under(
     if 'no SCHED_FIFO' in run.stdout:
         pytest.skip('the OS refuses SCHED_FIFO here')
     assert f'node policy {os.SCHED_OTHER}' in run.stdout and 'node exit 0' in run.stdout, run.stdout
+
+
+# ------------------------------------------------------------------ -p NODE.NAME:=VALUE
+def test_override_reaches_the_node_over_the_file(tmp_path):
+    """A ``-p`` override wins over the file: the controller is refused for the overridden rate
+    (in the schema's range, but 1 kHz / 300 Hz is no whole number of lockstep ticks), which the
+    file alone would have accepted."""
+    path = write_params(tmp_path / 'exp.yaml', {
+        'bridge': {'time_mode': 'lockstep'},
+        'controller': {'mode': 'hold', 'rate_hz': 200.0, 'time_mode': 'lockstep'}})
+    proc = launch(path, '--nodes', 'bridge,controller', '-p', 'controller.rate_hz:=300.0')
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 1, out
+    assert 'refusing parameter rate_hz' in out
+
+
+@pytest.mark.parametrize('item, field', [
+    ('controller.rate_hz:=abc', 'controller.rate_hz'),        # wrong type
+    ('controller.rate_hz:=0.5', 'controller.rate_hz'),        # below the schema's range
+    ('controller.no_such:=1', 'controller.no_such'),          # unknown name
+    ('probe.duration:=3.0', 'probe.duration'),                # node not in the graph
+    ('controller.rate_hz=200', '-p'),                         # not NODE.NAME:=VALUE
+    ('controller.mode:=[unclosed', '-p'),                     # not YAML
+])
+def test_override_is_refused_before_any_node_starts(tmp_path, item, field):
+    path = write_params(tmp_path / 'exp.yaml', {'bridge': {'time_mode': 'lockstep'},
+                                                'controller': {'mode': 'hold'}})
+    proc = launch(path, '--nodes', 'bridge,controller', '-p', item)
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 2, out
+    assert out.strip().splitlines() == [out.strip()] and out.startswith(f'ifir_launch: {field}:'), out
+    assert 'started' not in out and 'Traceback' not in out
+
+
+def test_override_arguments_are_what_rcl_reads_back(tmp_path):
+    """The ``-p`` arguments handed to a node parse, with rcl's own reader, to the YAML values."""
+    import rclpy
+    from ifir_ros.launcher import override_args, parse_overrides
+    path = write_params(tmp_path / 'exp.yaml', {'controller': {'mode': 'hold'},
+                                                'trainer': {'ts': 0.005}})
+    given = parse_overrides(['controller.controller_file:=results/x y/ifir.yaml',
+                             'controller.joints:=[fr3_joint6, fr3_joint7]',
+                             'controller.rate_hz:=100', 'trainer.passivity.eps:=3.0'])
+    args = override_args(path, ['controller', 'trainer'], given)
+    for node, expected in (('controller', {'controller_file': 'results/x y/ifir.yaml',
+                                           'joints': ['fr3_joint6', 'fr3_joint7'], 'rate_hz': 100}),
+                           ('trainer', {'passivity.eps': 3.0})):
+        context = rclpy.Context()
+        rclpy.init(args=['--ros-args', *args[node]], context=context)
+        try:
+            n = rclpy.create_node('probe_overrides', context=context,
+                                  automatically_declare_parameters_from_overrides=True)
+            assert {k: n.get_parameter(k).value for k in expected} == expected
+            n.destroy_node()
+        finally:
+            rclpy.shutdown(context=context)

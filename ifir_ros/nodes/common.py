@@ -5,6 +5,8 @@
   range, description), validates the values given in the parameter file through the Schema, and
   refuses unknown names: a bad file stops the node with one log line naming the parameter.
 * QoS profiles of the package's topics (one place, so publishers and subscribers agree).
+* franka_description's joint names of one arm (`franka_joint_names`, `JointNameMap`), mapped to
+  the kinematics' ``fr3_joint1..7`` at the message boundary, so the runtime keeps one set of names.
 * `run_node` is the ros2/demos ``main()`` idiom, plus exit code 2 for a refused configuration,
   and a shutdown in one order: SIGINT or SIGTERM only asks the loop to end (`running` turns
   False); the loop's own thread then removes the node from its executor, destroys the node and
@@ -13,6 +15,7 @@
 import gc
 import math
 import os
+import re
 import signal
 import sys
 import threading
@@ -35,7 +38,8 @@ __all__ = ['ConfigRefused', 'declare_schema', 'node_parameters_from_file', 'sche
            'run_node', 'STATE_QOS', 'COMMAND_QOS', 'CLOCK_QOS', 'LATCHED_QOS', 'REFERENCE_QOS',
            'DIAGNOSTICS_QOS', 'JOINT_NAMES', 'diagnostic_array', 'diagnostic_values',
            'make_executor', 'set_realtime_priority', 'follow_simulated_time', 'stamp_to_sec',
-           'sec_to_stamp', 'EXIT_CONFIG', 'running', 'request_stop']
+           'sec_to_stamp', 'EXIT_CONFIG', 'running', 'request_stop', 'ROBOT_TYPES',
+           'franka_joint_names', 'JointNameMap']
 
 EXIT_CONFIG = 2
 
@@ -73,6 +77,72 @@ _INT64 = 2 ** 63 - 1
 
 class ConfigRefused(InputError):
     """A node refuses its configuration at start (logged with the parameter's name, exit code 2)."""
+
+
+# franka_description's robot types whose kinematics are ifir_ros.core.kinematics' (the FR3's).
+ROBOT_TYPES = ('fr3',)
+_PREFIX = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
+
+
+def franka_joint_names(arm_prefix='', robot_type='fr3'):
+    """The seven joint names franka_description gives one arm.
+
+    ``{arm_prefix}_{robot_type}_joint1..7``, or ``{robot_type}_joint1..7`` when ``arm_prefix`` is
+    empty (franka_description's ros2_control xacro joins them so, and franka_bringup passes its
+    ``arm_prefix`` and ``robot_type`` arguments to it).
+
+    Raises
+    ------
+    InputError
+        ``arm_prefix`` not empty and not a name (letter, then letters, digits, ``_``), or
+        ``robot_type`` not one of `ROBOT_TYPES`.
+    """
+    if arm_prefix and not _PREFIX.fullmatch(arm_prefix):
+        raise InputError('arm_prefix', f'expected empty or a name ([A-Za-z][A-Za-z0-9_]*), '
+                         f'got {arm_prefix!r}')
+    if robot_type not in ROBOT_TYPES:
+        raise InputError('robot_type', f'expected one of {ROBOT_TYPES} (the kinematics are the '
+                         f"FR3's), got {robot_type!r}")
+    stem = f'{arm_prefix}_{robot_type}' if arm_prefix else robot_type
+    return tuple(f'{stem}_joint{i}' for i in range(1, len(JOINT_NAMES) + 1))
+
+
+class JointNameMap:
+    """One arm's joint names on the ROS side <-> the kinematics' `JOINT_NAMES`, joint N to joint N.
+
+    Parameters
+    ----------
+    arm_prefix, robot_type : str
+        As franka_bringup's launch arguments (see `franka_joint_names`).
+
+    Attributes
+    ----------
+    names : tuple of str
+        The ROS-side names in joint order (what a JointState of this arm carries).
+    """
+
+    def __init__(self, arm_prefix='', robot_type='fr3'):
+        self.names = franka_joint_names(arm_prefix, robot_type)
+        self._inward = dict(zip(self.names, JOINT_NAMES))
+
+    def inward(self, names, field='name'):
+        """The kinematics' names of ROS-side ``names`` (a list, same order).
+
+        Raises
+        ------
+        InputError
+            ``field``: a name that is none of this arm's (another arm's joint is never taken).
+        """
+        try:
+            return [self._inward[n] for n in names]
+        except KeyError as exc:
+            raise InputError(field, f'unknown joint {exc.args[0]!r}; this arm has '
+                             f'{", ".join(self.names)}') from None
+
+    def outward(self, names):
+        """The ROS-side names of the kinematics' ``names``."""
+        back = dict(zip(JOINT_NAMES, self.names))
+        return [back[n] for n in names]
 
 
 def _descriptor(param, read_only):

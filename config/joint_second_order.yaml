@@ -44,6 +44,10 @@ controller:
     mode: ifir
     rate_hz: 200.0
     controller_file: controllers/ifir.yaml
+    # The paper's protocol evaluates a true step (and sines up to 30 rad/s, beyond 10 rad/s^2):
+    # this experiment feeds its references unlimited, so its results stay the paper's. Off
+    # here only; the robot-facing default (ros_demo.yaml) keeps the limiter on.
+    reference_rate_limit: false
     allow_non_passive: false       # the experiment runner sets it only for ifir_unconstrained
 
 experiment:

@@ -49,6 +49,8 @@ controller:
     allow_non_passive: false
     reference_stamped: true      # reference/twist is TwistStamped (false: Twist)
     reference_timeout: 0.5
+    reference_rate_limit: true   # reference acceleration <= reference_accel_limit (10 rad/s^2)
+    # reference_limit: [rad/s] per joint, default DQ_MAX / 2 (joint 7: 2.63); beyond: refused
     state_timeout: 0.01
     diagnostics_period: 1.0
     realtime_priority: 0

@@ -124,7 +124,8 @@ def test_uncertified_retrain_is_refused_and_the_running_controller_is_untouched(
 # -- a hot swap during fast motion keeps the torque rate within the limit -------------------------------
 def _swap_run(bumpless):
     sim = Fr3Sim(payload='none', pose='joint_space')
-    rt = _runtime(_ifir(0.3, 10.0))
+    # Faster than the default reference_limit allows, on purpose, and the sine unlimited.
+    rt = _runtime(_ifir(0.3, 10.0), reference_limit=DQ_MAX, reference_rate_limit=False)
     new = _ifir(0.6, 1.0, extra=(0.2,))
     # Fast: above 80 % of the velocity limit at the swap (t = 0.75 s).
     ref = lambda t: np.array([0.7 * DQ_MAX[6] * np.sin(2 * np.pi * t)])  # noqa: E731
@@ -154,8 +155,8 @@ def test_hot_swap_in_fast_motion_keeps_the_torque_rate_within_the_limit():
 # -- the runtime passivity monitor ----------------------------------------------------------------------
 def test_energy_monitor_trips_at_the_closed_form_tick_and_says_so():
     k, bound, ts = 2.0, 0.1, 0.005
-    rt = _runtime(_ifir(-k), allow_non_passive=True, energy_bound=bound)
-    # e = r - y = 1 at rest, u = -k: each tick adds u e ts = -k ts to the energy.
+    rt = _runtime(_ifir(-k), allow_non_passive=True, energy_bound=bound, reference_rate_limit=False)
+    # e = r - y = 1 at rest (the step unlimited), u = -k: each tick adds u e ts = -k ts to the energy.
     trip = int(np.floor(bound / (k * ts))) + 1
     for n in range(1, trip + 5):
         t = n * ts

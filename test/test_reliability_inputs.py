@@ -419,12 +419,15 @@ def test_reordered_joint_state_is_put_in_joint_order():
     np.testing.assert_array_equal(dq2, dq)
 
 
-def test_reference_beyond_the_velocity_limit_is_clamped_and_counted():
+def test_reference_beyond_the_reference_limit_is_refused_and_counted():
     rt = _runtime()
-    lim = rt.config.reference_dq_max[6]
-    rt.on_joint_reference(0.0, ['fr3_joint7'], [-5 * lim])
-    assert rt.reference(0.0)[0] == -lim and rt.reference_clamped
-    assert rt.counts['reference_clamped'] == 1
+    lim = rt.config.reference_limit[6]
+    rt.on_joint_reference(0.0, ['fr3_joint7'], [0.5 * lim])
+    with pytest.raises(InputError) as err:
+        rt.on_joint_reference(0.1, ['fr3_joint7'], [-5 * lim])
+    assert err.value.field == 'velocity' and 'reference_limit' in err.value.message
+    assert rt.reference(0.1)[0] == 0.5 * lim   # the last valid reference holds
+    assert rt.counts['reference_refused'] == 1 and rt.counts['references'] == 1
 
 
 # -- the CLI: exit 2, one line naming the field, the output directory untouched ---------------------

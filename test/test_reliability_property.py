@@ -10,6 +10,7 @@ import numpy as np
 from hypothesis import given, settings, strategies as st
 
 from ifir_ros.core.controller_spec import ControllerSpec
+from ifir_ros.core.errors import InputError
 from ifir_ros.core.kinematics import TAU_MAX
 from ifir_ros.runtime.controller import ControllerConfig, VelocityControllerRuntime
 
@@ -49,10 +50,13 @@ def test_torque_within_limits_for_any_reference_state_and_coefficients(case):
     for k, ((q, dq), r) in enumerate(zip(states, refs)):
         t = k * cfg.ts
         rt.on_state(t, q, dq)
-        if space == 'joint':
-            rt.on_joint_reference(t, None, r)
-        else:
-            rt.on_twist_reference(t, r[:3])
+        try:
+            if space == 'joint':
+                rt.on_joint_reference(t, None, r)
+            else:
+                rt.on_twist_reference(t, r[:3])
+        except InputError:
+            pass   # beyond the reference limit: refused, the last valid reference holds
         tau = rt.tick(t)
         assert tau.shape == (7,) and np.all(np.isfinite(tau))
         assert np.all(np.abs(tau) <= TAU_MAX), (tau, TAU_MAX)

@@ -1,4 +1,8 @@
 """VelocityControllerRuntime: tracking, timeouts, references, Cartesian torque, swaps, refusal."""
+import math
+import warnings
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -69,30 +73,199 @@ def test_reference_timeout_returns_zero():
     assert rt.counts['reference_timeouts'] == 1
 
 
-def test_joint_reference_reordering_unknown_names_and_clamp():
+def test_joint_reference_reordering_unknown_names_and_refusal():
     rt = make_runtime(joints=('fr3_joint7', 'fr3_joint5'), mode='hold')
     rt.on_joint_reference(0.0, ['fr3_joint5', 'fr3_joint1', 'fr3_joint7'], [0.3, 9.0, -0.2])
     np.testing.assert_array_equal(rt.reference(0.0), [-0.2, 0.3])
-    assert not rt.reference_clamped
-    rt.on_joint_reference(0.0, ['fr3_joint7', 'fr3_joint5'], [10.0, -10.0])
-    np.testing.assert_array_equal(rt.reference(0.0), [kin.DQ_MAX[6], -kin.DQ_MAX[4]])
-    assert rt.reference_clamped and rt.counts['reference_clamped'] == 1
+    # Exactly at the limit is valid; a hair beyond it on one joint refuses the whole reference.
+    lim = rt.config.reference_limit
+    rt.on_joint_reference(0.0, ['fr3_joint7', 'fr3_joint5'], [lim[6], -lim[4]])
+    np.testing.assert_array_equal(rt.reference(0.0), [lim[6], -lim[4]])
+    with pytest.raises(InputError) as err:
+        rt.on_joint_reference(0.0, ['fr3_joint7', 'fr3_joint5'], [0.1, -np.nextafter(lim[4], 9)])
+    assert err.value.field == 'velocity' and 'fr3_joint5' in err.value.message
+    np.testing.assert_array_equal(rt.reference(0.0), [lim[6], -lim[4]])
     with pytest.raises(InputError) as err:
         rt.on_joint_reference(0.0, ['fr3_joint8'], [0.1])
     assert err.value.field == 'name'
     with pytest.raises(InputError):
         rt.on_joint_reference(0.0, None, [0.1])                   # needs 2 values
+    assert rt.counts['reference_refused'] == 3 and rt.counts['references'] == 2
 
 
-def test_twist_reference_speed_clamp_keeps_direction():
+def test_default_reference_limit_is_half_the_velocity_limit():
+    cfg = ControllerConfig()
+    np.testing.assert_allclose(cfg.reference_limit, 0.5 * kin.DQ_MAX)
+    np.testing.assert_allclose(cfg.reference_accel_limit, kin.DDQ_MAX)
+    assert cfg.reference_rate_limit and cfg.cartesian_accel_limit == 9.0
+
+
+@pytest.mark.parametrize('bad', [1e308, -1e308, np.inf, -np.inf, np.nan, 3.0])
+def test_a_reference_that_is_not_physical_is_refused_and_the_last_valid_one_holds(bad):
+    rt = make_runtime(pid_spec(1.0), reference_timeout=0.1)
+    rt.on_joint_reference(1.0, ['fr3_joint7'], [0.4])
+    for k, t in enumerate((1.02, 1.04, 1.06)):
+        with pytest.raises(InputError) as err:
+            rt.on_joint_reference(t, ['fr3_joint7'], [bad])
+        assert err.value.field == 'velocity'
+        assert rt.counts['reference_refused'] == k + 1
+        np.testing.assert_array_equal(rt.reference(t), [0.4])
+    with pytest.raises(InputError):
+        rt.on_joint_reference(1.08, None, [bad])                  # the array topic too
+    assert rt.counts['reference_refused'] == 4 and rt.counts['references'] == 1
+    # A refusal does not refresh the valid reference: it times out 0.1 s after it came.
+    np.testing.assert_array_equal(rt.reference(1.09), [0.4])
+    np.testing.assert_array_equal(rt.reference(1.11), [0.0])
+
+
+@pytest.mark.parametrize('names, values', [
+    (['fr3_joint7', 'fr3_joint7'], [0.5, 2.5]),
+    (['fr3_joint7', 'fr3_joint7'], [0.5, 0.5]),
+    (['fr3_joint1', 'fr3_joint7', 'fr3_joint1'], [0.1, 0.2, 0.3]),   # even a joint not controlled
+], ids=['controlled_differ', 'controlled_same', 'uncontrolled'])
+def test_repeated_joint_names_are_refused(names, values):
+    rt = make_runtime(pid_spec(1.0))
+    rt.on_joint_reference(0.0, ['fr3_joint7'], [0.2])
+    with pytest.raises(InputError) as err:
+        rt.on_joint_reference(0.01, names, values)
+    assert err.value.field == 'name' and 'repeated' in err.value.message
+    np.testing.assert_array_equal(rt.reference(0.01), [0.2])
+    assert rt.counts['reference_refused'] == 1
+
+
+def _run_at_rest(rt, refs, t0=0.0, dq=None):
+    """Tick the runtime once per period on a fresh state at rest (or dq); refs[k] is given before
+    tick k (None: nothing). Returns the reference the law saw at each tick, (n, nc)."""
+    dq = np.zeros(7) if dq is None else dq
+    seen = []
+    for k, r in enumerate(refs):
+        t = t0 + k * TS
+        rt.on_state(t, Q0, dq)
+        if r is not None:
+            (rt.on_joint_reference(t, None, r) if rt.config.space == 'joint'
+             else rt.on_twist_reference(t, r))
+        rt.tick(t)
+        seen.append(rt.last_r.copy())
+    return np.array(seen)
+
+
+@pytest.mark.parametrize('step, a', [(2.0, 7.0), (-1.3, 10.0), (2.63, 10.0)])
+def test_rate_limit_turns_a_step_into_a_ramp_of_slope_a(step, a):
+    rt = make_runtime(pid_spec(1.0, 8.0), reference_accel_limit=a)
+    seen = _run_at_rest(rt, [[step]] * 80)[:, 0]
+    k = np.arange(1, 81)
+    # From the measured 0 at the first tick: r_k = sign(step) min(|step|, k a ts), the target
+    # reached after ceil(|step| / (a ts)) ticks.
+    np.testing.assert_allclose(seen, np.sign(step) * np.minimum(abs(step), k * a * TS), atol=1e-12)
+    n = math.ceil(abs(step) / (a * TS) - 1e-9)
+    assert seen[n - 1] == step and abs(seen[n - 2]) < abs(step)
+    assert np.max(np.abs(np.diff(np.r_[0.0, seen]))) <= a * TS * (1 + 1e-12)
+    assert rt.counts['reference_rate_limited'] == n - 1            # the last step is the rest
+
+
+def test_without_the_rate_limit_the_law_sees_the_true_step():
+    rt = make_runtime(pid_spec(1.0, 8.0), reference_rate_limit=False)
+    seen = _run_at_rest(rt, [[2.0]] * 3)[:, 0]
+    np.testing.assert_array_equal(seen, [2.0, 2.0, 2.0])
+    assert rt.counts['reference_rate_limited'] == 0
+
+
+def test_a_timed_out_reference_ramps_to_zero_at_the_limited_rate():
+    rt = make_runtime(pid_spec(1.0, 8.0), reference_timeout=0.1)
+    seen = _run_at_rest(rt, [[1.0]] * 30 + [None] * 60)[:, 0]    # the last reference at tick 29
+    assert seen[29] == 1.0
+    after = seen[np.arange(90) * TS - 29 * TS > 0.1]              # timed out from here on
+    np.testing.assert_allclose(after[:20], np.maximum(0.0, 1.0 - np.arange(1, 21) * 10.0 * TS),
+                               atol=1e-12)
+    assert after[-1] == 0.0
+
+
+def test_the_rate_limit_restarts_from_the_measured_velocity_after_hold_and_after_an_abort():
+    rt = make_runtime(pid_spec(1.0, 8.0))
+    _run_at_rest(rt, [[2.0]] * 60)                                # the limiter reached 2.0
+    assert rt.last_r[0] == 2.0
+    dq = np.r_[np.zeros(6), 0.3]
+    rt.set_mode('hold')
+    rt.set_mode('pid')
+    seen = _run_at_rest(rt, [[2.0]] * 3, t0=60 * TS, dq=dq)[:, 0]     # no gap: no stall
+    # A fresh law: from the measured 0.3, not from the 2.0 it saw before the hold.
+    np.testing.assert_allclose(seen, 0.3 + np.arange(1, 4) * 10.0 * TS, atol=1e-12)
+    # After an abort's recovery the resume ramp (0.1 s, slope 26 rad/s^2) starts at the measured
+    # velocity and the acceleration limit, the tighter of the two, bounds it.
+    rt = make_runtime(pid_spec(1.0, 8.0), resume_ramp=0.1)
+    _run_at_rest(rt, [[2.6]] * 60)
+    rt.set_robot_error('joint_velocity_violation')
+    _run_at_rest(rt, [[2.6]] * 4, t0=60 * TS)
+    rt.set_robot_error('')
+    seen = _run_at_rest(rt, [[2.6]] * 60, t0=64 * TS, dq=dq)[:, 0]
+    np.testing.assert_allclose(seen, np.minimum(2.6, 0.3 + np.arange(60) * 10.0 * TS), atol=1e-12)
+
+
+def test_a_hot_swap_keeps_the_limited_reference():
+    rt = make_runtime(pid_spec(1.0, 8.0))
+    before = _run_at_rest(rt, [[2.0]] * 10)[:, 0]
+    rt.swap(pid_spec(2.0, 4.0))
+    after = _run_at_rest(rt, [[2.0]] * 3, t0=10 * TS)[:, 0]
+    # Bumpless: the ramp goes on where it was (ticks 11..13 of one ramp of 0.05 per tick).
+    np.testing.assert_allclose(np.r_[before, after], np.arange(1, 14) * 10.0 * TS, atol=1e-12)
+
+
+def test_twist_beyond_cartesian_speed_max_is_refused_and_the_last_valid_one_holds():
     rt = make_runtime(space='cartesian', mode='hold', cartesian_speed_max=0.5)
-    rt.on_twist_reference(0.0, [3.0, 0.0, 4.0])
-    np.testing.assert_allclose(rt.reference(0.0), [0.3, 0.0, 0.4])
+    valid = 0.99 * np.array([0.3, 0.0, 0.4])
+    rt.on_twist_reference(0.0, valid)
+    np.testing.assert_array_equal(rt.reference(0.0), valid)
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')                            # no overflow on the way
+        for k, bad in enumerate(([3.0, 0.0, 4.0], [0.3, 0.0, 0.41], [1e308, 1e308, 0.0],
+                                 [-1e308, 0.0, 0.0], [0.0, np.nan, 0.0])):
+            with pytest.raises(InputError) as err:
+                rt.on_twist_reference(0.01 * (k + 1), bad)
+            assert err.value.field == 'twist'
+            np.testing.assert_array_equal(rt.reference(0.01 * (k + 1)), valid)
+    assert rt.counts['reference_refused'] == 5 and rt.counts['references'] == 1
+
+
+def test_twist_rate_limit_ramps_the_vector_keeping_its_direction():
+    a = 4.0
+    rt = make_runtime(pid_spec(20.0, nc=3), space='cartesian', cartesian_accel_limit=a)
+    target = np.array([0.27, 0.0, -0.36])                         # 0.45 m/s
+    seen = _run_at_rest(rt, [target] * 30)
+    k = np.arange(1, 31)[:, None]
+    speed = np.linalg.norm(target)
+    np.testing.assert_allclose(seen, np.minimum(1.0, k * a * TS / speed) * target, atol=1e-12)
+    n = math.ceil(speed / (a * TS))                               # 23 ticks
+    np.testing.assert_array_equal(seen[n - 1], target)
+    assert np.linalg.norm(seen[n - 2]) < speed
+
+
+def test_every_experiment_profile_is_inside_its_reference_limit_and_unlimited_in_rate():
+    from ifir_ros.experiment import run
+    from ifir_ros.interface.params import ROS_BUILTIN, load_parameter_file, node_section
+    from ifir_ros.interface.schemas import CONTROLLER_SCHEMA, controller_config
+    configs = Path(__file__).resolve().parents[1] / 'config'
+    paths = [p for p in sorted(configs.glob('*.yaml')) if p.name != 'ros_demo.yaml']
+    assert len(paths) >= 8
+    for path in paths:
+        setup = run.load_setup(path)
+        cfg = controller_config(dict(setup.controller))
+        # The paper's protocol: the evaluation feeds the true step (and the sines) unlimited.
+        assert not cfg.reference_rate_limit, path
+        for profile, w, duration, reference in run.profile_tests(setup):
+            r = reference(np.arange(int(round(duration / 1e-3)) + 2) * 1e-3)
+            if cfg.space == 'joint':
+                assert np.abs(r).max() <= cfg.reference_limit[cfg.joint_indices].min(), (path, profile)
+            else:
+                assert np.linalg.norm(r, axis=1).max() <= cfg.cartesian_speed_max, (path, profile)
+    demo = CONTROLLER_SCHEMA.validate(node_section(load_parameter_file(configs / 'ros_demo.yaml'),
+                                                   'controller'), allow_unknown=ROS_BUILTIN)
+    assert controller_config(demo).reference_rate_limit    # the robot-facing default keeps it on
 
 
 def test_cartesian_tick_is_jv_transpose_force_at_rest():
     kp = 20.0
-    rt = make_runtime(pid_spec(kp, nc=3), space='cartesian')
+    # The torque map at the first tick, so the reference unlimited (the limiter is tested below).
+    rt = make_runtime(pid_spec(kp, nc=3), space='cartesian', reference_rate_limit=False)
     q = kin.HOME + np.array([0.1, 0.2, -0.1, 0.3, 0.2, -0.2, 0.1])
     rt.on_state(0.0, q, np.zeros(7))
     r = np.array([0.1, -0.05, 0.2])
@@ -198,7 +371,7 @@ def test_torque_never_exceeds_limits():
     rt = make_runtime(pid_spec(500.0, 1000.0, 2.0), allow_non_passive=True)
     for k in range(200):
         rt.on_state(k * 0.005, Q0 + rng.normal(0, 0.5, 7), rng.normal(0, 20.0, 7))
-        rt.on_joint_reference(k * 0.005, None, rng.normal(0, 5.0, 1))
+        rt.on_joint_reference(k * 0.005, None, rng.uniform(-1.0, 1.0, 1) * rt.config.reference_limit[6])
         tau = rt.tick(k * 0.005)
         assert np.all(np.abs(tau) <= kin.TAU_MAX)
     assert rt.counts['saturated'] > 0
@@ -222,8 +395,14 @@ def test_diagnostics_rate_jitter_latency():
 @pytest.mark.parametrize('field,kw', [('space', {'space': 'task'}), ('mode', {'mode': 'mpc'}),
                                       ('joints', {'joints': ('fr3_joint9',)}),
                                       ('rate_hz', {'rate_hz': 0}),
-                                      ('posture_kp', {'posture_kp': [1, 2]})],
-                         ids=['space', 'mode', 'joints', 'rate', 'gains'])
+                                      ('posture_kp', {'posture_kp': [1, 2]}),
+                                      ('reference_limit', {'reference_limit': 5.3}),
+                                      ('reference_limit', {'reference_limit': 0.0}),
+                                      ('reference_accel_limit', {'reference_accel_limit': -1.0}),
+                                      ('reference_rate_limit', {'reference_rate_limit': 'yes'}),
+                                      ('cartesian_accel_limit', {'cartesian_accel_limit': 0.0})],
+                         ids=['space', 'mode', 'joints', 'rate', 'gains', 'ref_limit_above_dq_max',
+                              'ref_limit_zero', 'accel_limit', 'rate_limit_bool', 'cart_accel'])
 def test_config_errors_name_the_field(field, kw):
     with pytest.raises(InputError) as err:
         ControllerConfig(**kw)

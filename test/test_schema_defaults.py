@@ -33,7 +33,9 @@ CONTROLLER_VALUES = {
     'allow_non_passive': True, 'reference_timeout': 0.25, 'state_timeout': 0.02,
     'posture_kp': [7.0] * 7, 'posture_kd': [6.0] * 7, 'orientation_kp': [5.0] * 3,
     'orientation_kd': [4.0] * 3, 'nullspace_kp': [3.0] * 7, 'nullspace_kd': [2.5] * 7,
-    'cartesian_speed_max': 0.5, 'energy_bound': 9.0, 'stall_timeout': 0.2, 'resume_ramp': 0.1}
+    'cartesian_speed_max': 0.5, 'energy_bound': 9.0, 'stall_timeout': 0.2, 'resume_ramp': 0.1,
+    'reference_limit': [1.0] * 7, 'reference_rate_limit': False, 'reference_accel_limit': [5.0] * 7,
+    'cartesian_accel_limit': 4.0}
 PROBE_VALUES = {
     'space': 'cartesian', 'joints': ['fr3_joint2'], 'duration': 12.0, 'n_sines': 4, 'w_min': 2.0,
     'w_max': 8.0, 'amplitude': 0.02, 'limit_margin': 0.2, 'velocity_fraction': 0.5, 'radius': 0.04,

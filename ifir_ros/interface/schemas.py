@@ -20,12 +20,17 @@ with the type, range and description given here. A field whose default is None (
 declared as 0, which the mapping reads back as None.
 """
 from dataclasses import MISSING, dataclass, fields
+import os
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.interface.params import Param, Schema, ROS_BUILTIN, load_parameter_file, node_section
+from ifir_ros.core.kinematics import DQ_MAX
+from ifir_ros.core.reference import FAST_POLE_FACTOR, MIN_POLE
+from ifir_ros.interface.params import (Param, Schema, ROS_BUILTIN, check_sections, load_parameter_file,
+                                      node_section)
 from ifir_ros.runtime.controller import ControllerConfig
 from ifir_ros.runtime.probe import DEFAULT_DURATION, DESIGNS, ProbeConfig
-from ifir_ros.interface.plant_file import PLANT_KEYS, load_plant_values
+from ifir_ros.interface.plant_file import PLANT_FILE, load_plant_values
+from ifir_ros.interface.plant_file import value_field as plant_value_field
 from sim_bridge.params import (FRICTION_MODELS, AbortParams, JointParams, LoadParams, NoiseParams,
                                PipelineParams)
 from sim_bridge.strip import MOUNTS, StripParams
@@ -151,15 +156,58 @@ _EFFECT_KEYS = ('delay_ticks', 'torque_bandwidth_hz', 'dq_filter_hz', 'friction'
                 'transmission_damping')
 
 
+# The plant file's per-joint lists, checked as the joints' parameters check them (their names there).
+_JOINT_LISTS = {'joint_stiffness': 'stiffness', 'transmission_damping': 'transmission_damping'}
+
+
+def plant_file_values(path=''):
+    """The values of the plant file ``path`` (``''``: the shipped one), each checked as its bridge
+    parameter; a bad one is named as written in the file (``plant_file values.joint_stiffness``).
+    """
+    calibrated = load_plant_values(path)
+    checked = {}
+    for key, value in calibrated.items():
+        try:
+            checked[key] = BRIDGE_SCHEMA.get(key).check(value)
+            if key in _JOINT_LISTS:
+                JointParams(**{_JOINT_LISTS[key]: checked[key]})
+        except InputError as exc:
+            raise InputError(plant_value_field(key), exc.message) from None
+    return checked
+
+
+def _refuse_set_plant_keys(values, calibrated):
+    """Refuse a plant-file key the user set (a value other than its default) to another value.
+
+    A set value that ``plant: calibrated`` replaced silently would run another plant than the one
+    asked for; a value equal to the schema default is what "not set" means here, so it takes the
+    file's value (the experiment files keep their 30 x 3 mm strip, the defaults, for plant: ideal).
+    """
+    defaults = BRIDGE_SCHEMA.defaults()
+    source = values['plant_file'] or os.path.join('config', PLANT_FILE)
+    for key, value in calibrated.items():
+        if values[key] != defaults[key] and values[key] != value:
+            raise InputError(key, f'set to {values[key]!r}, but plant: calibrated takes {value!r} from '
+                                  f'{source}; use plant: custom to run the values as set (or leave '
+                                  f'{key} unset)')
+
+
 def plant_values(values):
-    """Bridge parameters with the plant choice applied (``plant``: ideal / calibrated / custom)."""
+    """Bridge parameters with the plant choice applied (``plant``: ideal / calibrated / custom).
+
+    Raises
+    ------
+    InputError
+        ``plant: calibrated``: a bad plant file (field ``plant_file`` or ``plant_file values.<key>``),
+        or a parameter of the file set to another value (field: that parameter).
+    """
     values = dict(values)
     if values['plant'] == 'ideal':
         values.update({k: BRIDGE_SCHEMA.defaults()[k] for k in _EFFECT_KEYS})
     elif values['plant'] == 'calibrated':
-        calibrated = load_plant_values(values['plant_file'])
-        checked = BRIDGE_SCHEMA.validate({**{k: values[k] for k in PLANT_KEYS}, **calibrated})
-        values.update({k: checked[k] for k in PLANT_KEYS})
+        calibrated = plant_file_values(values['plant_file'])
+        _refuse_set_plant_keys(values, calibrated)
+        values.update(calibrated)
     return values
 
 
@@ -203,6 +251,11 @@ CONTROLLER_SCHEMA = Schema('controller', (
     _field_param(ControllerConfig, 'space', 'string', 'joint or cartesian velocity control',
                  choices=('joint', 'cartesian')),
     _field_param(ControllerConfig, 'joints', 'string[]', 'joints controlled in joint space'),
+    Param('arm_prefix', 'string', '', "franka_bringup's arm_prefix: the node's joints (in states, "
+          'references and joints) are {arm_prefix}_{robot_type}_jointN, or {robot_type}_jointN '
+          'when empty'),
+    Param('robot_type', 'string', 'fr3', "franka_bringup's robot_type (the kinematics are the "
+          "FR3's)", choices=('fr3',)),
     _field_param(ControllerConfig, 'allow_non_passive', 'bool', 'accept a controller whose passivity '
                  'certificate fails'),
     Param('reference_stamped', 'bool', True, 'reference/twist is TwistStamped (false: Twist)'),
@@ -226,11 +279,26 @@ CONTROLLER_SCHEMA = Schema('controller', (
                  '(0: damping only)'),
     _field_param(ControllerConfig, 'nullspace_kd', 'double[]', 'Cartesian null-space damping '
                  '[Nm s/rad]'),
-    _field_param(ControllerConfig, 'cartesian_speed_max', 'double', 'Cartesian reference clamp [m/s]',
+    _field_param(ControllerConfig, 'reference_limit', 'double[]', 'per joint [rad/s]: a joint '
+                 'reference beyond it is refused like NaN (counted in reference_refused, the last '
+                 'valid reference holds); default half the FR3 velocity limits DQ_MAX, at most DQ_MAX',
+                 min=1e-3, max=float(max(DQ_MAX))),
+    _field_param(ControllerConfig, 'cartesian_speed_max', 'double', 'the Cartesian reference_limit '
+                 '[m/s]: a twist faster than this is refused (counted, the last valid one holds)',
                  min=1e-3, max=3.0),
+    _field_param(ControllerConfig, 'reference_rate_limit', 'bool', 'rate-limit the reference the '
+                 'law sees by the acceleration limits, per tick (libfranka limitRate); false only '
+                 'to evaluate a true step'),
+    _field_param(ControllerConfig, 'reference_accel_limit', 'double[]', 'joint reference '
+                 'acceleration limit per joint [rad/s^2] (FR3: 10)', min=1e-3),
+    _field_param(ControllerConfig, 'cartesian_accel_limit', 'double', 'Cartesian reference '
+                 'acceleration limit on the linear velocity [m/s^2] (FR3: 9)', min=1e-3),
     _field_param(ControllerConfig, 'energy_bound', 'double', 'passivity monitor: energy injected '
                  'before falling back to hold [J]', min=1e-6),
     Param('diagnostics_period', 'double', 1.0, 'diagnostics publication period [s]', min=0.05),
+    Param('load_timeout', 'double', 600.0, 'realtime: a controller load (read and certify in the '
+          'loader worker) taking longer is refused and the worker restarted [s]', min=0.1,
+          max=3600.0),
     Param('time_mode', 'string', 'realtime', 'realtime: tick at rate_hz on the wall clock, on the first '
           'state after each deadline; lockstep: tick on the state that completes a period (as the '
           "bridge's time_mode)", choices=('realtime', 'lockstep')),
@@ -365,7 +433,10 @@ TRAINER_SCHEMA = Schema('trainer', (
           min=0.0),
     Param('vrft.inverse', 'string', 'exact', 'M_r^-1: exact non-causal or fast_poles approximation',
           choices=('exact', 'fast_poles')),
-    Param('vrft.fast_pole_tau', 'double', 0.0, 'fast pole time constant [s] (0: ts)', min=0.0),
+    Param('vrft.fast_pole_tau', 'double', 0.0, 'fast pole time constant [s] (0: ts); at most the reference '
+          f"model's fastest time constant / {FAST_POLE_FACTOR:g} (checked before training) and "
+          f'{1 / MIN_POLE:g} s, the slowest time constant a reference model may have', min=0.0,
+          max=1.0 / MIN_POLE),
     Param('vrft.prefilter', 'string', 'none', 'VRFT prefilter L applied to u and e',
           choices=('none', 'campi')),
     Param('vrft.iv', 'string', 'none', 'instrumental variables for the iFIR fit against noise bias: '
@@ -377,10 +448,10 @@ TRAINER_SCHEMA = Schema('trainer', (
           'hyperparameters by marginal likelihood); Gamma is not regularised', choices=('none', 'tc', 'dc')),
     Param('vrft.max_condition', 'double', 1e13, 'refuse data whose Gram condition number exceeds this '
           '(non-exciting input) unless ridge > 0', min=1.0),
-    Param('pid.ts', 'double', 0.0, 'PID sample period [s] (0: same as ts)', min=0.0),
+    Param('pid.ts', 'double', 0.0, 'PID sample period [s] (0: same as ts)', min=0.0, max=1.0),
     Param('pid.fit_ts', 'double', 0.0, 'period of the data the PID gains are fitted on [s] (0: pid.ts). '
           'Kp, Ki, Kd keep their continuous-time meaning at any rate, so gains fitted at 200 Hz run '
-          'at pid.ts; fitting at 1 kHz differentiates noise five times finer', min=0.0),
+          'at pid.ts; fitting at 1 kHz differentiates noise five times finer', min=0.0, max=1.0),
     Param('pid.derivative_filter_tau', 'double', 0.0, 'PID derivative filter time constant [s]', min=0.0),
     Param('pid.passive', 'bool', True, 'constrain PID gains to be passive (>= 0 / PSD)'),
     Param('data', 'string', '', 'probe data (.npz or rosbag2 dir) the trainer node trains on'),
@@ -444,6 +515,18 @@ def trainer_config(values):
     return TrainerConfig(TRAINER_SCHEMA.validate(values, allow_unknown=ROS_BUILTIN))
 
 
+# The top-level sections an experiment or parameter file of the package may hold, besides ``/**``:
+# one per node, and ``experiment`` (read by ifir_experiment only). The trainer reads such a whole
+# file; a section none of them reads is refused by name (`check_sections`).
+FILE_SECTIONS = tuple(schema.node for schema in (BRIDGE_SCHEMA, CONTROLLER_SCHEMA, PROBE_SCHEMA,
+                                                 TRAINER_SCHEMA)) + ('experiment',)
+
+
 def load_trainer_config(path):
-    """`trainer_config` of the ``trainer`` section (over ``/**``) of the ROS 2 parameter YAML ``path``."""
-    return trainer_config(node_section(load_parameter_file(path), 'trainer', required=True))
+    """`trainer_config` of the ``trainer`` section (over ``/**``) of the ROS 2 parameter YAML ``path``;
+    a section other than `FILE_SECTIONS` and ``/**`` is refused by name (after a missing ``trainer``
+    section, which names the sections the file has: a ``trainr:`` typo)."""
+    document = load_parameter_file(path)
+    section = node_section(document, 'trainer', required=True)
+    check_sections(document, FILE_SECTIONS)
+    return trainer_config(section)

@@ -18,12 +18,16 @@ on the state that completes a period (with ``reference_lockstep``, once its refe
 Safety in realtime: a hot swap (``controller/update``, or the ``controller_file`` / ``pid_file`` /
 ``mode`` parameters) is read and certified by `ControllerLoader`'s worker process while the loop
 keeps commanding the controller in force, and swapped in at a tick; a refused file leaves the old
-controller running (a refused parameter is set back to its old value). ``franka/error`` (String,
-transient local) is watched: while the robot is aborted the law is held at a fresh state and the
-safe torque is sent. A loop that stalls beyond ``stall_timeout`` gets the safe torque from a
-watchdog thread (a JointGroupEffortController would hold the last command), and its first late
-tick restarts the law. No callback lets an exception out: it is logged, counted
-(``callback_errors``) and answered with the safe torque.
+controller running (a refused parameter is set back to its old value). ``controller/update`` is
+subscribed raw: a message over 4 MiB (``controller_file.MAX_UPDATE_BYTES``) is refused by name,
+counted (``updates_too_large``) and never decoded; the worker decodes the rest. A path that is not
+a regular file (a FIFO, ``/dev/zero``) is refused at the parameter set and at start-up, and a load
+still running after ``load_timeout`` is refused, its worker killed and restarted
+(``loads_timed_out``). ``franka/error`` (String, transient local) is watched: while the robot is
+aborted the law is held at a fresh state and the safe torque is sent. A loop that stalls beyond
+``stall_timeout`` gets the safe torque from a watchdog thread (a JointGroupEffortController would
+hold the last command), and its first late tick restarts the law. No callback lets an exception
+out: it is logged, counted (``callback_errors``) and answered with the safe torque.
 """
 import functools
 import sys
@@ -39,9 +43,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from ifir_ros.core.errors import IfirError, InputError
-from ifir_ros.interface.controller_file import load_controller, load_controller_text
+from ifir_ros.interface.controller_file import (check_controller_path, check_update_size,
+                                                load_controller, load_controller_message,
+                                                load_controller_text)
 from ifir_ros.nodes.overrides import declare_overrides
-from ifir_ros.nodes.common import (COMMAND_QOS, DIAGNOSTICS_QOS, JOINT_NAMES, LATCHED_QOS,
+from ifir_ros.nodes.common import (COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, JointNameMap,
                                    REFERENCE_QOS, STATE_QOS, ConfigRefused, declare_schema,
                                    diagnostic_array, run_node, schema_callback,
                                    set_realtime_priority, stamp_to_sec)
@@ -88,7 +94,10 @@ class ControllerNode(Node):
         self.values = declare_schema(self, CONTROLLER_SCHEMA, dynamic=_DYNAMIC)
         v = self.values
         try:
-            self.runtime = VelocityControllerRuntime(controller_config(v))
+            # The ROS side names joints as franka_bringup does; the runtime, as the kinematics.
+            self.joint_names = JointNameMap(v['arm_prefix'], v['robot_type'])
+            joints = self.joint_names.inward(v['joints'], 'joints')
+            self.runtime = VelocityControllerRuntime(controller_config(dict(v, joints=joints)))
         except InputError as exc:
             raise ConfigRefused(exc.field, exc.message) from None
         self.lockstep = v['time_mode'] == 'lockstep'
@@ -100,6 +109,7 @@ class ControllerNode(Node):
         self._load_initial(v)
         self.published = 0
         self.callback_errors = 0
+        self.updates_too_large = 0
         self.stall_commands = 0
         self.callback_cpu_max = 0.0
         self.command_gap_max = 0.0
@@ -111,7 +121,7 @@ class ControllerNode(Node):
         self._bridge_listens = False
         # Realtime loads run in a worker process; lockstep loads stay inline (the simulator waits
         # for the command anyway, and the swap then lands on the same tick in every run).
-        self.loader = None if self.lockstep else ControllerLoader()
+        self.loader = None if self.lockstep else ControllerLoader(timeout=v['load_timeout'])
         # The loader's pipe threads share the GIL with the loop: wait at most 0.5 ms for it.
         sys.setswitchinterval(_SWITCH_INTERVAL)
         self._create_interfaces(v)
@@ -132,7 +142,10 @@ class ControllerNode(Node):
         self.sub_state = self.create_subscription(JointState, 'franka/joint_states', self.on_state,
                                                   STATE_QOS)
         self._subscribe_references(v)
-        self.create_subscription(String, 'controller/update', self.on_update, LATCHED_QOS)
+        # Raw: a message's size is checked before it is decoded, and the loader's worker decodes
+        # what is accepted (rclpy's take itself still copies the whole message on this thread).
+        self.create_subscription(String, 'controller/update', self.on_update, LATCHED_QOS,
+                                 raw=True)
         self.create_subscription(String, 'franka/error', self.on_robot_error, LATCHED_QOS)
         if not self.lockstep:
             self.create_timer(self.clock.timer_period, self.on_timer)
@@ -142,16 +155,22 @@ class ControllerNode(Node):
     def _controller_path(self, v, mode):
         return (v['pid_file'] or v['controller_file']) if mode == 'pid' else v['controller_file']
 
+    @staticmethod
+    def _path_param(v, mode):
+        """The parameter that names the file of ``mode`` (what a refusal of that file names)."""
+        return 'pid_file' if mode == 'pid' and v['pid_file'] else 'controller_file'
+
     def _load_initial(self, v):
         path = self._controller_path(v, v['mode'])
+        field = self._path_param(v, v['mode'])
         if not path:
             if v['mode'] == 'hold':
                 return
             raise ConfigRefused('controller_file', f"required for mode {v['mode']}")
         try:
             self.runtime.load(load_controller(path))
-        except IfirError as exc:  # unreadable, wrong ts / nc, or not certified passive
-            raise ConfigRefused('controller_file', f'{path}: {exc}') from None
+        except IfirError as exc:  # not a regular file, unreadable, wrong ts / nc, not passive
+            raise ConfigRefused(field, f'{path}: {exc}') from None
         if v['mode'] == 'hold':
             self.runtime.set_mode('hold')
 
@@ -181,7 +200,8 @@ class ControllerNode(Node):
     @guarded
     def on_state(self, msg):
         try:
-            q, dq = joint_state_by_name(msg.name, msg.position, msg.velocity, JOINT_NAMES)
+            q, dq = joint_state_by_name(msg.name, msg.position, msg.velocity,
+                                         self.joint_names.names)
         except InputError as exc:
             self.get_logger().error(f'joint state ignored: {exc}', throttle_duration_sec=1.0)
             return
@@ -285,12 +305,19 @@ class ControllerNode(Node):
         return self.clock.reference_time(stamp) if self.lockstep else time.monotonic()
 
     def _reference(self, stamp, apply):
+        counts = self.runtime.counts
+        refused = counts['reference_refused']
         try:
             apply()
         except InputError as exc:
-            # Refused (e.g. older than the reference in force, a late copy): no side effects, so
-            # the lockstep gate keeps waiting for the reference of its own tick.
-            self.get_logger().error(f'reference ignored: {exc}', throttle_duration_sec=1.0)
+            # Refused (not physical: non-finite, beyond reference_limit, a joint named twice; or
+            # older than the reference in force, a late copy): without side effects, so the last
+            # valid reference holds and the lockstep gate keeps waiting for the reference of its
+            # own tick. Counted once, also when refused before the runtime saw it (a joint name
+            # that is none of this arm's).
+            counts['reference_refused'] = max(counts['reference_refused'], refused + 1)
+            self.get_logger().error(f'reference refused, the last valid one holds: {exc}',
+                                    throttle_duration_sec=1.0)
             return
         if self.lockstep:
             self.clock.reference_accepted(stamp)
@@ -301,7 +328,7 @@ class ControllerNode(Node):
         stamp = stamp_to_sec(msg.header.stamp)
         t = self._ref_time(stamp)
         self._reference(stamp, lambda: self.runtime.on_joint_reference(
-            t, list(msg.name), np.array(msg.velocity)))
+            t, self.joint_names.inward(msg.name), np.array(msg.velocity)))
 
     @guarded
     def on_joint_array_ref(self, msg):
@@ -323,13 +350,23 @@ class ControllerNode(Node):
 
     # ----------------------------------------------------------------- hot swap and parameters
     @guarded
-    def on_update(self, msg):
+    def on_update(self, data):
+        """A serialized ``controller/update`` message: refused here when over the size bound,
+        else decoded, read and certified by the loader's worker (inline in lockstep)."""
+        try:
+            check_update_size(len(data))
+        except InputError as exc:
+            self.updates_too_large += 1
+            self.runtime.counts['rejected_loads'] += 1
+            self.get_logger().error(f'controller update refused, keeping the current controller: '
+                                    f'{exc}')
+            return
         if self.loader is not None:
-            self.loader.submit(msg.data, ('update', None, None), is_text=True)
+            self.loader.submit(data, ('update', None, None), kind='message')
             self.get_logger().info('controller update received: loading it off the control path')
             return
         try:
-            spec = spec_from_text(msg.data)
+            spec = load_controller_message(data)
             self.runtime.swap(spec)
         except IfirError as exc:
             self.get_logger().error(f'controller update refused, keeping the current controller: {exc}')
@@ -379,29 +416,39 @@ class ControllerNode(Node):
     def _needs_load(self, mode):
         return mode != 'hold' and (self.runtime.spec is None or self.runtime.spec.kind != mode)
 
+    def _mode_path(self, mode):
+        """The file a switch to ``mode`` loads, checked (refused naming ``mode`` and its file)."""
+        path = self._controller_path(self.values, mode)
+        if not path:
+            raise InputError('mode', f'no {mode} controller file configured')
+        try:
+            check_controller_path(path, 'mode')
+        except InputError as exc:
+            field = self._path_param(self.values, mode)
+            raise InputError('mode', f'{field}: {exc.message}') from None
+        return path
+
     def _apply_param_async(self, name, value):
         old = self.values[name]
         if name == 'mode':
             if self._needs_load(value):
-                path = self._controller_path(self.values, value)
-                if not path:
-                    raise InputError('mode', f'no {value} controller file configured')
-                self.loader.submit(path, ('mode', value, old))
+                self.loader.submit(self._mode_path(value), ('mode', value, old))
                 return
             self.runtime.set_mode(value)
         elif value:
+            # Refused at the set (the parameter keeps naming the running file): a FIFO or a
+            # device would never finish loading.
+            check_controller_path(value, name)
             self.loader.submit(value, ('param', name, old))
             self.get_logger().info(f'{name} set: loading {value} off the control path')
 
     def _apply_param_now(self, name, value):
         if name == 'mode':
             if self._needs_load(value):
-                path = self._controller_path(self.values, value)
-                if not path:
-                    raise InputError('mode', f'no {value} controller file configured')
-                self.runtime.swap(load_controller(path))
+                self.runtime.swap(load_controller(self._mode_path(value)))
             self.runtime.set_mode(value)
         elif value:
+            check_controller_path(value, name)
             self.runtime.swap(load_controller(value))
             self.get_logger().info(f'hot-swapped to {value}')
 
@@ -427,6 +474,8 @@ class ControllerNode(Node):
         d['callback_errors'] = self.callback_errors
         d['stall_commands'] = self.stall_commands
         d['loads_pending'] = int(self.loader is not None and self.loader.busy)
+        d['loads_timed_out'] = self.loader.timed_out if self.loader is not None else 0
+        d['updates_too_large'] = self.updates_too_large
         # Per diagnostics window: the longest CPU time of one callback of the loop thread and the
         # longest wall time between two commands [s].
         d['callback_cpu_max'], self.callback_cpu_max = self.callback_cpu_max, 0.0

@@ -14,6 +14,7 @@ import importlib
 import numpy as np
 
 from ifir_ros.core.errors import InputError, NotPassiveError
+from ifir_ros.core.kinematics import DDQ_MAX, DQ_MAX
 # The pose task is pure math shared with the probe and the prediction; its names stay importable here.
 from ifir_ros.core.pose_task import TASK_GAIN_DEFAULTS, TaskGains, orientation_error, pose_task_torque
 from ifir_ros.core.validation import broadcast_vector, positive
@@ -23,6 +24,11 @@ __all__ = ['ControllerConfig', 'VelocityControllerRuntime', 'TaskGains', 'pose_t
 
 SPACES = ('joint', 'cartesian')
 MODES = ('ifir', 'pid', 'hold')
+# Default joint reference_limit as a fraction of the FR3 velocity limit DQ_MAX: a tracking law
+# overshoots its reference a little, and the limit must stay well clear of the robot's abort.
+REFERENCE_LIMIT_FRACTION = 0.5
+# FR3 translational acceleration limit [m/s^2] (libfranka's Cartesian limit rate).
+CARTESIAN_DDX_MAX = 9.0
 
 
 def load_kinematics(kinematics=None):
@@ -111,10 +117,22 @@ class ControllerConfig:
         Cartesian orientation task [Nm/rad], [Nm s/rad].
     nullspace_kp, nullspace_kd : (7,) array_like
         Cartesian null-space task (kp = 0: damping only).
-    reference_dq_max : (7,) array_like, optional
-        Joint reference clamp [rad/s]; default DQ_MAX.
+    reference_limit : (7,) array_like
+        [rad/s] A joint reference beyond this (per joint, for the controlled joints) is not
+        physical: it is refused, counted (``reference_refused``) and the last valid reference holds.
+        Default ``REFERENCE_LIMIT_FRACTION * DQ_MAX`` (half the FR3 velocity limits); at most DQ_MAX.
     cartesian_speed_max : float
-        Cartesian reference speed clamp [m/s] (FR3 limit 3.0).
+        [m/s] The Cartesian reference_limit: a twist whose linear speed exceeds it is refused like
+        a joint reference beyond reference_limit (FR3 limit 3.0).
+    reference_rate_limit : bool
+        Rate-limit the reference the law sees, per tick, by the acceleration limits below (as
+        libfranka's limitRate does for velocity commands), so that no valid reference, however
+        abrupt, drives the arm past its velocity limit. Off only to evaluate a true step.
+    reference_accel_limit : (7,) array_like
+        [rad/s^2] Joint reference acceleration limit; default DDQ_MAX (10, the FR3's).
+    cartesian_accel_limit : float
+        [m/s^2] Cartesian reference acceleration limit, on the norm of the change of the linear
+        velocity reference; default 9 (the FR3's translational limit).
     tau_max : (7,) array_like, optional
         Torque saturation [Nm]; default TAU_MAX.
     energy_bound : float
@@ -148,8 +166,11 @@ class ControllerConfig:
     orientation_kd: tuple = TASK_GAIN_DEFAULTS['orientation_kd']
     nullspace_kp: tuple = TASK_GAIN_DEFAULTS['nullspace_kp']
     nullspace_kd: tuple = TASK_GAIN_DEFAULTS['nullspace_kd']
-    reference_dq_max: tuple = None
+    reference_limit: tuple = tuple(REFERENCE_LIMIT_FRACTION * DQ_MAX)
     cartesian_speed_max: float = 1.0
+    reference_rate_limit: bool = True
+    reference_accel_limit: tuple = (DDQ_MAX,) * 7
+    cartesian_accel_limit: float = CARTESIAN_DDX_MAX
     tau_max: tuple = None
     energy_bound: float = 50.0
     stall_timeout: float = 0.05
@@ -175,22 +196,28 @@ class ControllerConfig:
         set_('joints', joints)
         set_('kinematics', kin)
         for key in ('rate_hz', 'reference_timeout', 'state_timeout', 'cartesian_speed_max',
-                    'energy_bound', 'stall_timeout', 'resume_ramp', 'swap_bleed_tau'):
+                    'cartesian_accel_limit', 'energy_bound', 'stall_timeout', 'resume_ramp',
+                    'swap_bleed_tau'):
             set_(key, positive(key, getattr(self, key)))
         if not isinstance(self.diagnostics_window, (int, np.integer)) or self.diagnostics_window < 2:
             raise InputError('diagnostics_window', 'must be an integer >= 2')
-        if not isinstance(self.allow_non_passive, (bool, np.bool_)):
-            raise InputError('allow_non_passive', 'must be a bool')
-        defaults = {'safe_damping': self.posture_kd, 'reference_dq_max': kin.DQ_MAX,
-                    'tau_max': kin.TAU_MAX}
+        for key in ('allow_non_passive', 'reference_rate_limit'):
+            if not isinstance(getattr(self, key), (bool, np.bool_)):
+                raise InputError(key, 'must be a bool')
+        defaults = {'safe_damping': self.posture_kd, 'tau_max': kin.TAU_MAX}
         for key, n in (('posture_kp', 7), ('posture_kd', 7), ('safe_damping', 7),
                        ('orientation_kp', 3), ('orientation_kd', 3), ('nullspace_kp', 7),
-                       ('nullspace_kd', 7), ('reference_dq_max', 7), ('tau_max', 7)):
+                       ('nullspace_kd', 7), ('reference_limit', 7), ('reference_accel_limit', 7),
+                       ('tau_max', 7)):
             value = getattr(self, key)
             value = defaults[key] if value is None else value
             set_(key, broadcast_vector(key, value, n))
-        if np.any(self.tau_max <= 0):
-            raise InputError('tau_max', 'must be > 0')
+        for key in ('tau_max', 'reference_limit', 'reference_accel_limit'):
+            if np.any(getattr(self, key) <= 0):
+                raise InputError(key, 'must be > 0')
+        if np.any(self.reference_limit > np.asarray(kin.DQ_MAX)):
+            raise InputError('reference_limit', f'must be at most the velocity limits DQ_MAX '
+                             f'{list(kin.DQ_MAX)} rad/s')
 
     @property
     def ts(self):
@@ -273,8 +300,9 @@ class VelocityControllerRuntime:
         self.spec = None
         self._stats = _RateStats(config.diagnostics_window)
         self.faults = []
-        self.counts = {k: 0 for k in ('ticks', 'states', 'references', 'reference_clamped',
-                                      'reference_timeouts', 'state_timeouts', 'swaps',
+        self.counts = {k: 0 for k in ('ticks', 'states', 'references', 'reference_refused',
+                                      'reference_rate_limited', 'reference_timeouts',
+                                      'state_timeouts', 'swaps',
                                       'rejected_loads', 'saturated', 'stalls',
                                       'robot_aborts')}
         self.energy = 0.0
@@ -300,6 +328,7 @@ class VelocityControllerRuntime:
         self._offset_decays = False
         self._e_hist = []
         self._ramp = False
+        self._r_seen = None
         self.last_u = np.zeros(self.nc)
         self.last_e = np.zeros(self.nc)
         self.last_y = np.zeros(self.nc)
@@ -338,11 +367,22 @@ class VelocityControllerRuntime:
         t : float
             Receive time [s].
         names : sequence of str or None
-            Joint names of ``velocities`` (any order, JointState style); None: ``velocities`` is in
-            config ``joints`` order (Float64MultiArray style). Known joints that are not controlled
-            are ignored; controlled joints not named keep zero.
+            Joint names of ``velocities`` (any order, JointState style, each at most once); None:
+            ``velocities`` is in config ``joints`` order (Float64MultiArray style). Known joints
+            that are not controlled are ignored; controlled joints not named keep zero.
         velocities : (n,) array_like
+
+        Raises
+        ------
+        InputError
+            The reference is refused (counted in ``reference_refused``; the last valid one holds):
+            ``velocity`` for a non-finite value, a wrong count or a value beyond
+            ``reference_limit``, ``name`` for an unknown or repeated joint, ``stamp`` for one
+            older than the reference in force.
         """
+        self._refusing(lambda: self._set_reference(t, self._joint_values(names, velocities)))
+
+    def _joint_values(self, names, velocities):
         if self.config.space != 'joint':
             raise InputError('reference', 'joint velocity reference given to a Cartesian controller')
         v = np.asarray(velocities, dtype=float).reshape(-1)
@@ -356,28 +396,62 @@ class VelocityControllerRuntime:
         else:
             if len(names) != v.size:
                 raise InputError('velocity', f'{len(names)} names but {v.size} velocities')
+            names = list(names)
+            repeated = sorted({n for n in names if names.count(n) > 1})
+            if repeated:
+                raise InputError('name', f'joint names repeated in one reference: {repeated}')
             known = list(self.kin.JOINT_NAMES)
             for name, value in zip(names, v):
                 if name not in known:
                     raise InputError('name', f'unknown joint {name!r}')
                 if name in self.config.joints:
                     r[self.config.joints.index(name)] = value
-        lim = self.config.reference_dq_max[self._idx]
-        self._set_reference(t, np.clip(r, -lim, lim), np.any(np.abs(r) > lim))
+        lim = self.config.reference_limit[self._idx]
+        beyond = np.abs(r) > lim
+        if np.any(beyond):
+            j = int(np.argmax(beyond))
+            raise InputError('velocity', f'{r[j]:.6g} rad/s for {self.config.joints[j]} is beyond '
+                             f'its reference_limit {lim[j]:g} rad/s: refused, the last valid '
+                             'reference holds')
+        return r
 
     def on_twist_reference(self, t, v):
-        """Set the Cartesian linear velocity reference v (3,) [m/s], base frame (speed-clamped)."""
+        """Set the Cartesian linear velocity reference v (3,) [m/s], base frame.
+
+        Raises
+        ------
+        InputError
+            The twist is refused (counted in ``reference_refused``; the last valid one holds):
+            ``twist`` for a wrong size, a non-finite value or a speed beyond
+            ``cartesian_speed_max``, ``reference`` on a joint-space controller, ``stamp`` for one
+            older than the reference in force.
+        """
+        self._refusing(lambda: self._set_reference(t, self._twist_values(v)))
+
+    def _twist_values(self, v):
         if self.config.space != 'cartesian':
             raise InputError('reference', 'twist reference given to a joint-space controller')
         v = np.asarray(v, dtype=float).reshape(-1)
         if v.size != 3 or not np.all(np.isfinite(v)):
             raise InputError('twist', f'expected 3 finite values, got {v!r}')
-        speed = np.linalg.norm(v)
         vmax = self.config.cartesian_speed_max
-        clamped = speed > vmax
-        self._set_reference(t, v * (vmax / speed) if clamped else v.copy(), clamped)
+        # Scaled by the largest component: the plain norm of values near 1e308 overflows.
+        peak = float(np.max(np.abs(v)))
+        speed = peak * float(np.linalg.norm(v / peak)) if peak > 0 else 0.0
+        if speed > vmax:
+            raise InputError('twist', f'speed {speed:.6g} m/s is beyond cartesian_speed_max '
+                             f'{vmax:g} m/s: refused, the last valid reference holds')
+        return v.copy()
 
-    def _set_reference(self, t, r, clamped):
+    def _refusing(self, accept):
+        """Run ``accept()``; a reference it refuses (InputError) is counted, then re-raised."""
+        try:
+            accept()
+        except InputError:
+            self.counts['reference_refused'] += 1
+            raise
+
+    def _set_reference(self, t, r):
         if self._t_ref is not None and float(t) < self._t_ref:
             # A late, out-of-order reference must not replace a newer one.
             raise InputError('stamp', f'reference at {float(t)} s is older than the last '
@@ -386,8 +460,6 @@ class VelocityControllerRuntime:
         self._t_ref = float(t)
         self._ref_timed_out = False
         self.counts['references'] += 1
-        self.counts['reference_clamped'] += int(bool(clamped))
-        self.reference_clamped = bool(clamped)
 
     def reference(self, t):
         """The reference in force at time t, (nc,) (zero after reference_timeout)."""
@@ -432,6 +504,7 @@ class VelocityControllerRuntime:
         self.spec = spec
         self._offset = np.zeros(self.nc)
         self._e_hist = []
+        self._r_seen = None
         if self.mode == 'hold':
             return
         self.mode = spec.kind
@@ -459,6 +532,7 @@ class VelocityControllerRuntime:
             self.spec = spec
             self._offset = np.zeros(self.nc)
             self._e_hist = []
+            self._r_seen = None
             if self.mode != 'hold':
                 self.mode = spec.kind
             return
@@ -502,6 +576,7 @@ class VelocityControllerRuntime:
             self.controller.reset()
         self._offset = np.zeros(self.nc)
         self._e_hist = []
+        self._r_seen = None
         self.mode = 'hold'
 
     def set_robot_error(self, error):
@@ -577,6 +652,7 @@ class VelocityControllerRuntime:
         self._offset = np.zeros(self.nc)
         self._e_hist = []
         self._ramp = None   # (t0, y0) once the first tick after the restart has run
+        self._r_seen = None
 
     def _ramped(self, t, r, y):
         """The reference during the `resume_ramp` after a restart of the law."""
@@ -590,6 +666,33 @@ class VelocityControllerRuntime:
             self._ramp = False
             return r
         return y0 + a * (r - y0)
+
+    def _rate_limited(self, r, y):
+        """The reference the law sees: r with its change per tick bounded by the acceleration limit.
+
+        The bound is per tick of the nominal period ts (a late tick only lowers the acceleration).
+        The limiter starts from the measured output y whenever the law starts from a fresh state
+        (``_r_seen`` None: the first tick, after a restart, leaving hold, a load), so neither a
+        step of the reference nor a fresh start jumps; a timed-out reference ramps to its zero.
+        Joint space bounds each joint; Cartesian space the norm of the change (its direction kept).
+        """
+        cfg = self.config
+        if not cfg.reference_rate_limit:
+            return r
+        prev = y if self._r_seen is None else self._r_seen
+        step = r - prev
+        if cfg.space == 'joint':
+            bound = cfg.reference_accel_limit[self._idx] * cfg.ts
+            limited = np.abs(step) > bound
+            seen = np.where(limited, prev + np.sign(step) * bound, r)
+        else:
+            bound = cfg.cartesian_accel_limit * cfg.ts
+            norm = float(np.linalg.norm(step))
+            limited = norm > bound
+            seen = prev + step * (bound / norm) if limited else r.copy()
+        self.counts['reference_rate_limited'] += int(np.any(limited))
+        self._r_seen = seen
+        return seen
 
     def _posture(self, q_ref, mask):
         tau = self.config.posture_kp * (q_ref - self._q) - self.config.posture_kd * self._dq
@@ -605,7 +708,7 @@ class VelocityControllerRuntime:
         else:
             J = np.asarray(self.kin.jacobian(self._q))
             y = J[:3] @ self._dq_avg
-        r = self._ramped(t, r, y)
+        r = self._rate_limited(self._ramped(t, r, y), y)
         e = r - y
         u = self._step(r, y, e)
         if self.mode == 'hold':  # the energy monitor tripped inside _step

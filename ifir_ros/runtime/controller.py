@@ -166,7 +166,7 @@ class ControllerConfig:
     orientation_kd: tuple = TASK_GAIN_DEFAULTS['orientation_kd']
     nullspace_kp: tuple = TASK_GAIN_DEFAULTS['nullspace_kp']
     nullspace_kd: tuple = TASK_GAIN_DEFAULTS['nullspace_kd']
-    reference_limit: tuple = tuple(REFERENCE_LIMIT_FRACTION * DQ_MAX)
+    reference_limit: tuple = tuple(float(REFERENCE_LIMIT_FRACTION * v) for v in DQ_MAX)
     cartesian_speed_max: float = 1.0
     reference_rate_limit: bool = True
     reference_accel_limit: tuple = (DDQ_MAX,) * 7

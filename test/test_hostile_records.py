@@ -4,7 +4,9 @@ Through ``ifir_train`` as a process: exit 2, exactly one stderr line naming the 
 and an answer within a bounded time (a FIFO or a fast pole of 1e9 s once blocked it for good). A
 refused bag or file is left exactly as it was.
 """
+import contextlib
 import hashlib
+import io
 import json
 import math
 import os
@@ -23,6 +25,7 @@ from ifir_ros.interface.params import check_sections, load_parameter_file
 from ifir_ros.interface.probe_file import load_probe_data, save_probe_data
 from ifir_ros.interface.schemas import FILE_SECTIONS, load_trainer_config
 from ifir_ros.runtime.recording import ProbeRecorder, read_probe_bag
+from ifir_ros.train_cli import main as train_main
 from test_training import plant_data
 
 F64 = 'std_msgs/msg/Float64MultiArray'
@@ -32,15 +35,25 @@ _SECONDS = 3.0     # the probe record: 3000 samples at 1 kHz, enough for an orde
 TRAINER = {'order': 10, 'baselines': []}
 
 
-def _cli(tmp, data, params=None, config=None):
-    """``ifir_train`` as a process: (exit code, stderr lines, stderr)."""
+def _cli(tmp, data, params=None, config=None, process=False):
+    """``ifir_train``: (exit code, stderr lines, stderr).
+
+    In this process by default (an exception escaping ``main`` fails the test as a traceback
+    would); as a process with a timeout where a regression would block for good (a FIFO, a fast
+    pole next to one) and where the whole route, imports and interpreter exit included, is checked.
+    """
     if config is None:
         config = tmp / 'exp.yaml'
         config.write_text(yaml.safe_dump({'trainer': {'ros__parameters': params or TRAINER}}))
-    run = subprocess.run([sys.executable, '-m', 'ifir_ros.train_cli', '--data', str(data),
-                          '--config', str(config), '--out', str(tmp / 'out'), '--quiet'],
-                         capture_output=True, text=True, timeout=ANSWER_S)
-    return run.returncode, run.stderr.strip().splitlines(), run.stderr
+    argv = ['--data', str(data), '--config', str(config), '--out', str(tmp / 'out'), '--quiet']
+    if process:
+        run = subprocess.run([sys.executable, '-m', 'ifir_ros.train_cli', *argv],
+                             capture_output=True, text=True, timeout=ANSWER_S)
+        return run.returncode, run.stderr.strip().splitlines(), run.stderr
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = train_main(argv)
+    return code, err.getvalue().strip().splitlines(), err.getvalue()
 
 
 def _assert_refused(answer, field, tool='ifir_train'):
@@ -133,7 +146,7 @@ def test_fast_pole_not_faster_than_the_model_is_refused_in_bounded_time(tmp_path
     data = tmp_path / 'probe.npz'
     save_probe_data(data, plant_data(seconds=_SECONDS))
     params = dict(TRAINER, vrft={'inverse': 'fast_poles', 'fast_pole_tau': tau_f}, **model)
-    _assert_refused(_cli(tmp_path, data, params), 'vrft.fast_pole_tau')
+    _assert_refused(_cli(tmp_path, data, params, process=True), 'vrft.fast_pole_tau')
 
 
 @pytest.mark.parametrize('params, field', [
@@ -184,7 +197,7 @@ def test_transient_length_of_a_pole_next_to_one_is_its_closed_form():
 def test_fifo_probe_file_is_refused_unopened(tmp_path):
     fifo = tmp_path / 'fifo.npz'
     os.mkfifo(fifo)
-    _assert_refused(_cli(tmp_path, fifo), 'data')
+    _assert_refused(_cli(tmp_path, fifo, process=True), 'data')
     with pytest.raises(InputError, match='not a regular file'):
         load_probe_data(fifo)
 
@@ -196,7 +209,7 @@ def test_bag_with_a_fifo_member_is_refused_unopened(tmp_path, member):
     target.unlink()
     os.mkfifo(target)
     before = _digest(bag)
-    code, lines, err = _cli(tmp_path, bag)
+    code, lines, err = _cli(tmp_path, bag, process=True)
     _assert_refused((code, lines, err), 'path')
     assert 'not a regular file' in lines[0] and target.name in lines[0]
     assert _digest(bag) == before

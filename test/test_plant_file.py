@@ -1,5 +1,7 @@
 """The plant file and the plant parameters under ``plant: calibrated``, through ``ifir_experiment``:
 every bad file or conflicting value is one stderr line naming the field, exit 2, no traceback."""
+import contextlib
+import io
 import os
 import subprocess
 import sys
@@ -7,26 +9,38 @@ import sys
 import pytest
 
 from ifir_ros.core.errors import InputError
+from ifir_ros.experiment_cli import main as experiment_main
 from ifir_ros.interface.plant_file import MAX_BYTES, load_plant_values
 from ifir_ros.interface.schemas import BRIDGE_SCHEMA, plant_values
 
 ENV = dict(os.environ, OPENBLAS_NUM_THREADS='1', MPLBACKEND='Agg')
 
 
-def _experiment(tmp_path, *sets):
-    """``ifir_experiment joint_nominal --set ...``: (exit code, stderr lines). A run that passes
-    the checks would go on to probe for minutes: the timeout says so."""
-    args = [os.path.join(os.path.dirname(sys.executable), 'ifir_experiment'), 'joint_nominal',
-            '--out', str(tmp_path / 'out')]
+def _experiment(tmp_path, *sets, process=False):
+    """``ifir_experiment joint_nominal --set ...``: (exit code, stderr lines).
+
+    In this process by default (an exception escaping ``main`` fails the test as a traceback
+    would); as a process where a regression would block for good (a FIFO) and for the whole route.
+    A run that passes the checks would go on to probe for minutes: the process timeout says so.
+    """
+    argv = ['joint_nominal', '--out', str(tmp_path / 'out')]
     for s in sets:
-        args += ['--set', s]
-    done = subprocess.run(args, capture_output=True, text=True, timeout=120, env=ENV,
-                          stdin=subprocess.DEVNULL)
-    return done.returncode, [line for line in done.stderr.splitlines() if line.strip()]
+        argv += ['--set', s]
+    if process:
+        done = subprocess.run([os.path.join(os.path.dirname(sys.executable), 'ifir_experiment'),
+                               *argv], capture_output=True, text=True, timeout=120, env=ENV,
+                              stdin=subprocess.DEVNULL)
+        code, err = done.returncode, done.stderr
+    else:
+        buf = io.StringIO()
+        with contextlib.redirect_stderr(buf), contextlib.redirect_stdout(io.StringIO()):
+            code = experiment_main(argv)
+        err = buf.getvalue()
+    return code, [line for line in err.splitlines() if line.strip()]
 
 
-def _refused(tmp_path, setting, field):
-    code, err = _experiment(tmp_path, setting)
+def _refused(tmp_path, setting, field, process=False):
+    code, err = _experiment(tmp_path, setting, process=process)
     assert code == 2, (code, err)
     assert len(err) == 1 and 'Traceback' not in err[0], err
     assert err[0].startswith(f'ifir_experiment: error: {field}: '), err
@@ -34,15 +48,17 @@ def _refused(tmp_path, setting, field):
 
 
 def test_plant_file_that_is_no_yaml_mapping_is_one_line(tmp_path):
-    _refused(tmp_path, 'bridge.plant_file=/etc/passwd', 'plant_file')
+    _refused(tmp_path, 'bridge.plant_file=/etc/passwd', 'plant_file', process=True)
 
 
 @pytest.mark.parametrize('path', ['/dev/zero', '/tmp', 'fifo'])
 def test_plant_file_that_is_no_regular_file_is_refused_unread(tmp_path, path):
-    if path == 'fifo':  # no writer: reading it would block for ever
+    fifo = path == 'fifo'
+    if fifo:  # no writer: reading it would block for ever, so it runs as a process with a timeout
         path = tmp_path / 'plant.fifo'
         os.mkfifo(path)
-    assert 'not a regular file' in _refused(tmp_path, f'bridge.plant_file={path}', 'plant_file')
+    assert 'not a regular file' in _refused(tmp_path, f'bridge.plant_file={path}', 'plant_file',
+                                            process=fifo)
 
 
 def test_plant_file_too_large_or_not_text_or_missing(tmp_path):

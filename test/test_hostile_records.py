@@ -428,3 +428,13 @@ def test_excitation_that_is_no_mapping_is_one_line_from_the_cli(tmp_path):
     data.meta['excitation'] = [1, 2]
     save_probe_data(tmp_path / 'probe.npz', data)
     _assert_refused(_cli(tmp_path, tmp_path / 'probe.npz'), 'meta.excitation')
+
+
+def test_fifo_parameter_file_is_refused_unopened(tmp_path):
+    # A FIFO as --config once blocked the trainer's parameter reader for good.
+    save_probe_data(tmp_path / 'probe.npz', plant_data(seconds=_SECONDS))
+    config = tmp_path / 'exp.yaml'
+    os.mkfifo(config)
+    code, lines, err = _cli(tmp_path, tmp_path / 'probe.npz', config=config, process=True)
+    _assert_refused((code, lines, err), 'config')
+    assert 'a FIFO, not a regular file' in lines[0]

@@ -5,8 +5,6 @@ is read only from a regular file, and never more than `MAX_FILE_BYTES` of it: a 
 writer would block the reader forever, and ``/dev/zero`` would never end.
 """
 import math
-import os
-import stat
 
 import numpy as np
 import yaml
@@ -15,6 +13,7 @@ from ifir_ros.core.controller_spec import ControllerSpec, make_controller
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.validation import first_nonfinite
 from ifir_ros.interface.atomic import atomic_write
+from ifir_ros.interface.regular_file import check_regular_file, read_regular_file
 
 __all__ = ['save_controller', 'load_controller', 'load_controller_text', 'controller_from_file',
            'check_controller_path', 'check_update_size', 'update_text', 'load_controller_message',
@@ -120,7 +119,7 @@ def load_controller(path):
     Gamma must be symmetric positive semidefinite unless ``passivity.certified`` is false (an
     explicitly non-passive controller such as the unconstrained baseline).
     """
-    data = _read_regular(path, 'controller')
+    data = read_regular_file(path, 'controller', MAX_FILE_BYTES)
     try:
         doc = yaml.safe_load(data.decode('utf-8'))
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
@@ -143,56 +142,7 @@ def check_controller_path(path, field='controller'):
         ``field`` for a missing path, one that is not a regular file (a FIFO, a device such as
         ``/dev/zero``, a directory), or a file larger than `MAX_FILE_BYTES`.
     """
-    try:
-        info = os.stat(os.fspath(path))
-    except FileNotFoundError:
-        raise InputError(field, f'no such file: {path}') from None
-    except OSError as exc:
-        raise InputError(field, f'cannot read {path}: {_one_line(exc)}') from None
-    _check_stat(info, path, field)
-
-
-def _check_stat(info, path, field):
-    if not stat.S_ISREG(info.st_mode):
-        raise InputError(field, f'{path} is not a regular file ({_file_type(info.st_mode)})')
-    if info.st_size > MAX_FILE_BYTES:
-        raise InputError(field, f'{path} is {info.st_size} bytes (limit {MAX_FILE_BYTES})')
-
-
-def _file_type(mode):
-    for test, name in ((stat.S_ISFIFO, 'a FIFO'), (stat.S_ISCHR, 'a character device'),
-                       (stat.S_ISBLK, 'a block device'), (stat.S_ISDIR, 'a directory'),
-                       (stat.S_ISSOCK, 'a socket')):
-        if test(mode):
-            return name
-    return 'not a plain file'
-
-
-def _read_regular(path, field):
-    """The bytes of regular file ``path``, at most `MAX_FILE_BYTES` of them.
-
-    Opened non-blocking (a FIFO with no writer opens at once instead of waiting for one) and checked
-    on the open descriptor, so a path swapped after a check is caught too; the read stops one byte
-    past the limit, whatever size the file reported.
-    """
-    try:
-        fd = os.open(os.fspath(path), os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
-    except FileNotFoundError:
-        raise InputError(field, f'no such file: {path}') from None
-    except OSError as exc:
-        raise InputError(field, f'cannot read {path}: {_one_line(exc)}') from None
-    try:
-        _check_stat(os.fstat(fd), path, field)
-        os.set_blocking(fd, True)
-        with os.fdopen(fd, 'rb', closefd=False) as f:
-            data = f.read(MAX_FILE_BYTES + 1)
-    except OSError as exc:
-        raise InputError(field, f'cannot read {path}: {_one_line(exc)}') from None
-    finally:
-        os.close(fd)
-    if len(data) > MAX_FILE_BYTES:
-        raise InputError(field, f'{path} holds more than {MAX_FILE_BYTES} bytes')
-    return data
+    check_regular_file(path, field, MAX_FILE_BYTES)
 
 
 def load_controller_text(text):

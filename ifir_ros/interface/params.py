@@ -10,6 +10,7 @@ import math
 import yaml
 
 from ifir_ros.core.errors import InputError
+from ifir_ros.interface.regular_file import read_regular_file
 
 _TYPES = {
     'bool': (bool,),
@@ -178,13 +179,7 @@ def load_parameter_file(path, field='config'):
 
 
 def _read_text(path, field):
-    try:
-        with open(path, 'rb') as f:
-            raw = f.read(MAX_PARAMETER_FILE_BYTES + 1)
-    except OSError as exc:
-        raise InputError(field, f'cannot read {path}: {exc.strerror}') from None
-    if len(raw) > MAX_PARAMETER_FILE_BYTES:
-        raise InputError(field, f'{path} is larger than {MAX_PARAMETER_FILE_BYTES} bytes')
+    raw = read_regular_file(path, field, MAX_PARAMETER_FILE_BYTES)
     try:
         return raw.decode('utf-8')
     except UnicodeDecodeError as exc:

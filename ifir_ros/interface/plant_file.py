@@ -13,11 +13,11 @@ YAML document: anything but a regular file of at most `MAX_BYTES` is refused bef
 device such as ``/dev/zero`` would never end), and every problem is one `InputError` line.
 """
 import os
-import stat
 
 import yaml
 
 from ifir_ros.core.errors import InputError
+from ifir_ros.interface.regular_file import read_regular_file
 from ifir_ros.interface.share import config_dirs
 
 # In its own folder: it is not a ROS parameter file like the experiment files in config/.
@@ -46,24 +46,8 @@ def value_field(key):
 
 
 def _read_text(path):
-    """The file's text; refuses what is not a regular file of at most `MAX_BYTES` (never blocks)."""
-    try:
-        # O_NONBLOCK: opening a FIFO must not wait for a writer; fstat then refuses it.
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
-    except OSError as exc:
-        raise InputError(FIELD, f'cannot read {path}: {exc.strerror}') from None
-    try:
-        info = os.fstat(fd)
-        if not stat.S_ISREG(info.st_mode):
-            raise InputError(FIELD, f'{path} is not a regular file')
-        if info.st_size > MAX_BYTES:
-            raise InputError(FIELD, f'{path} has {info.st_size} bytes, more than a plant file '
-                                    f'({MAX_BYTES})')
-        data = os.read(fd, MAX_BYTES + 1)
-    except OSError as exc:
-        raise InputError(FIELD, f'cannot read {path}: {exc.strerror}') from None
-    finally:
-        os.close(fd)
+    """The file's text; refuses what is not a regular text file of at most `MAX_BYTES`."""
+    data = read_regular_file(path, FIELD, MAX_BYTES)
     try:
         return data.decode('utf-8')
     except UnicodeDecodeError:

@@ -1,7 +1,6 @@
 """Probe data files (.npz, the layout of docs/interfaces.md), read and written with validation."""
 import json
 import os
-import stat
 import zipfile
 
 import numpy as np
@@ -9,6 +8,7 @@ import numpy as np
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.probe_data import MAX_VALUES, ProbeData
 from ifir_ros.interface.atomic import atomic_write
+from ifir_ros.interface.regular_file import check_regular_file
 
 __all__ = ['save_probe_data', 'load_probe_data']
 
@@ -45,7 +45,7 @@ def load_probe_data(path):
         ``y[i, j]`` for the first non-finite value; ``segments``, ``meta``, ``q``, ``dq`` and
         ``tau_cmd`` likewise (the last three all present or all absent).
     """
-    _check_regular(path)
+    check_regular_file(path, 'data')   # a FIFO without a writer would block its reader for ever
     _check_members(path)
     try:
         with np.load(os.fspath(path), allow_pickle=False) as z:
@@ -68,20 +68,6 @@ def load_probe_data(path):
 
 def _one_line(exc):
     return ' '.join(str(exc).split())[:300]
-
-
-def _check_regular(path):
-    """Refuse anything but a regular file before it is opened: a FIFO without a writer blocks
-    its reader forever, a device streams without end."""
-    try:
-        mode = os.stat(os.fspath(path)).st_mode
-    except FileNotFoundError:
-        raise InputError('data', f'no such file: {path}') from None
-    except OSError as exc:
-        raise InputError('data', f'cannot read {path}: {exc.strerror}') from None
-    if not stat.S_ISREG(mode):
-        raise InputError('data', f'{path} is not a regular file (a FIFO, device or socket is '
-                                 'never read)')
 
 
 def _check_members(path):

@@ -22,7 +22,6 @@ import math
 import os
 from pathlib import Path, PurePath
 import shutil
-import stat
 import struct
 import time
 
@@ -32,6 +31,7 @@ import yaml
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.kinematics import JOINT_NAMES
 from ifir_ros.core.probe_data import MAX_VALUES
+from ifir_ros.interface.regular_file import check_regular_file, read_regular_file
 
 __all__ = ['ProbeRecorder', 'read_probe_bag', 'TOPICS']
 
@@ -318,17 +318,6 @@ def _one_line(exc):
     return text if len(text) <= _MESSAGE_CHARS else text[:_MESSAGE_CHARS] + '...'
 
 
-def _regular_file(path, what):
-    """Refuse ``path`` unless it is a regular file (followed through symlinks), before opening it."""
-    try:
-        mode = os.stat(path).st_mode
-    except OSError as exc:
-        raise InputError('path', f'{what} {path}: {exc.strerror}') from None
-    if not stat.S_ISREG(mode):
-        raise InputError('path', f'{what} {path} is not a regular file (a FIFO, device or '
-                                 'directory is never read)')
-
-
 def _bag_info(path):
     """The ``rosbag2_bagfile_information`` mapping of the bag at ``path``, every storage file it
     lists checked to be a regular file inside the directory."""
@@ -337,14 +326,7 @@ def _bag_info(path):
     meta_path = path / 'metadata.yaml'
     if not os.path.lexists(meta_path):
         raise InputError('path', f'{path} is not a rosbag2 directory (no metadata.yaml)')
-    _regular_file(meta_path, 'metadata')
-    try:
-        with open(meta_path, 'rb') as fh:
-            raw = fh.read(MAX_METADATA_BYTES + 1)
-    except OSError as exc:
-        raise InputError('path', f'cannot read {meta_path}: {exc.strerror}') from None
-    if len(raw) > MAX_METADATA_BYTES:
-        raise InputError('path', f'{meta_path} is larger than {MAX_METADATA_BYTES} bytes')
+    raw = read_regular_file(meta_path, 'path', MAX_METADATA_BYTES)
     try:
         doc = yaml.safe_load(raw.decode('utf-8'))
     except UnicodeDecodeError as exc:
@@ -361,7 +343,7 @@ def _bag_info(path):
         raise InputError('path', f"{meta_path}: 'relative_file_paths' is not a list of file names")
     for name in files:
         # rosbags opens each listed file by its base name inside the bag directory
-        _regular_file(path / PurePath(name).name, 'storage file')
+        check_regular_file(path / PurePath(name).name, 'path')
     return info
 
 

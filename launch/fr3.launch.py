@@ -26,26 +26,19 @@ a controller node that hangs without exiting, nor ``ros2 launch`` itself being k
 leaves the nodes running): read "What protects the robot" in docs/ros_machine.md before running
 this.
 
-Exit code: ``Shutdown`` alone makes ``ros2 launch`` return 0 whatever the node's exit code (Jazzy's
-``LaunchService.run_async`` returns 0 after any shutdown event, with or without a reason). It
-returns 1 when an event handler raises: ``run_async`` catches the exception, logs it, shuts the
-launch down and sets its return code to 1. So ``_required`` raises for a node that exits with a
-non-zero code, and only asks for the shutdown for a clean exit.
+Exit code: every node's ``on_exit`` is ``ifir_ros.launch_exit.required_node_exit``, which makes
+``ros2 launch`` return 1 when the node exits with a non-zero code (a ``Shutdown`` alone returns 0:
+``LaunchService.run_async``; the module says why).
 """
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
 
-
-def _required(event, context):
-    """``on_exit`` of a required node: stop the graph; fail the launch when the node failed."""
-    if event.returncode != 0:
-        raise RuntimeError(f'required node {event.process_name} exited with code {event.returncode}')
-    return [Shutdown(reason=f'required node {event.process_name} exited')]
+from ifir_ros.launch_exit import required_node_exit
 
 
 def _text(argument):
@@ -69,7 +62,7 @@ def _spawner(context):
                             '--controller-manager-timeout', '30',
                             '--unload-on-kill'],
                  condition=IfCondition(LaunchConfiguration('spawn_effort_controller')),
-                 output='screen', on_exit=_required)]
+                 output='screen', on_exit=required_node_exit)]
 
 
 def generate_launch_description():
@@ -105,5 +98,5 @@ def generate_launch_description():
              parameters=[params_file, {'controller_file': LaunchConfiguration('controller_file'),
                                        'arm_prefix': _text('arm_prefix'),
                                        'robot_type': _text('robot_type')}],
-             output='screen', on_exit=_required),
+             output='screen', on_exit=required_node_exit),
     ])

@@ -9,24 +9,17 @@ The probe excites the robot for its ``duration`` and writes ``out_dir`` (rosbag2
 beside a controller. The graph stops when any node exits, as ``ifir_launch --nodes
 bridge,probe,trainer`` does on machines without ROS tooling.
 
-Exit code: ``Shutdown`` alone makes ``ros2 launch`` return 0 whatever the node's exit code (Jazzy's
-``LaunchService.run_async`` returns 0 after any shutdown event, with or without a reason). It
-returns 1 when an event handler raises: ``run_async`` catches the exception, logs it, shuts the
-launch down and sets its return code to 1. So ``_required`` raises for a node that exits with a
-non-zero code, and only asks for the shutdown for a clean exit.
+Exit code: every node's ``on_exit`` is ``ifir_ros.launch_exit.required_node_exit``, which makes
+``ros2 launch`` return 1 when the node exits with a non-zero code (a ``Shutdown`` alone returns 0:
+``LaunchService.run_async``; the module says why).
 """
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, Shutdown
+from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
-
-def _required(event, context):
-    """``on_exit`` of a required node: stop the graph; fail the launch when the node failed."""
-    if event.returncode != 0:
-        raise RuntimeError(f'required node {event.process_name} exited with code {event.returncode}')
-    return [Shutdown(reason=f'required node {event.process_name} exited')]
+from ifir_ros.launch_exit import required_node_exit
 
 
 def generate_launch_description():
@@ -37,9 +30,9 @@ def generate_launch_description():
             default_value=PathJoinSubstitution([FindPackageShare('ifir_ros'), 'config', 'ros_demo.yaml']),
             description='ROS parameter file with bridge, probe and trainer sections'),
         Node(package='ifir_ros', executable='ifir_bridge', name='bridge',
-             parameters=[params_file], output='screen', on_exit=_required),
+             parameters=[params_file], output='screen', on_exit=required_node_exit),
         Node(package='ifir_ros', executable='ifir_probe', name='probe',
-             parameters=[params_file], output='screen', on_exit=_required),
+             parameters=[params_file], output='screen', on_exit=required_node_exit),
         Node(package='ifir_ros', executable='ifir_trainer', name='trainer',
-             parameters=[params_file], output='screen', on_exit=_required),
+             parameters=[params_file], output='screen', on_exit=required_node_exit),
     ])

@@ -17,6 +17,7 @@ import signal
 import subprocess
 import sys
 import time
+import types
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -110,13 +111,11 @@ class _Exited:
         self.returncode, self.process_name = returncode, process_name
 
 
-def exit_handler(path, name):
-    """The launch file's function ``name``, compiled alone with the stand-in Shutdown."""
-    launch = read_launch(path)
-    module = ast.Module(body=[launch['functions'][name]], type_ignores=[])
-    scope = {'Shutdown': _Shutdown}
-    exec(compile(module, str(path), 'exec'), scope)
-    return scope[name]
+def imports_from(path, module):
+    """The names a launch file imports from ``module``."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    return {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module == module
+            for a in n.names}
 
 
 def default_params_file(launch):
@@ -176,23 +175,28 @@ def test_fr3_launch_spawns_the_shipped_effort_controller():
     # the controller node exits, and stops the node when the spawner exits.
     assert any(isinstance(a, ast.Constant) and a.value == '--unload-on-kill'
                for a in spawner['arguments'])
-    assert all(n['on_exit'] == '_required' for n in launch['nodes'])
+    assert all(n['on_exit'] == 'required_node_exit' for n in launch['nodes'])
     assert 'effort_controller' in yaml.safe_load(EFFORT_YAML.read_text())['/**']
 
 
 @pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
-def test_every_required_node_fails_the_launch_when_it_fails(path):
-    """Each node's ``on_exit`` is the file's ``_required``: a clean exit asks for the shutdown (as
-    ``Shutdown()`` did); a non-zero exit raises, which Jazzy's LaunchService.run_async turns into
-    return code 1 of ``ros2 launch`` (a Shutdown event alone leaves it 0)."""
+def test_every_required_node_fails_the_launch_when_it_fails(path, monkeypatch):
+    """Each node's ``on_exit`` is the package's ``required_node_exit``: a clean exit asks for the
+    shutdown (as ``Shutdown()`` did); a non-zero exit raises, which Jazzy's LaunchService.run_async
+    turns into return code 1 of ``ros2 launch`` (a Shutdown event alone leaves it 0)."""
     launch = read_launch(path)
-    assert launch['nodes'] and all(n['on_exit'] == '_required' for n in launch['nodes'])
-    required = exit_handler(path, '_required')
-    actions = required(_Exited(0), None)
+    assert launch['nodes'] and all(n['on_exit'] == 'required_node_exit' for n in launch['nodes'])
+    assert 'required_node_exit' in imports_from(path, 'ifir_ros.launch_exit')
+    actions_module = types.ModuleType('launch.actions')
+    actions_module.Shutdown = _Shutdown
+    monkeypatch.setitem(sys.modules, 'launch', types.ModuleType('launch'))
+    monkeypatch.setitem(sys.modules, 'launch.actions', actions_module)
+    from ifir_ros.launch_exit import required_node_exit
+    actions = required_node_exit(_Exited(0), None)
     assert [type(a) for a in actions] == [_Shutdown] and 'controller-2' in actions[0].reason
     for code in (2, 1, -9):
         with pytest.raises(RuntimeError, match=f'controller-2 exited with code {code}'):
-            required(_Exited(code), None)
+            required_node_exit(_Exited(code), None)
     # The file says which launch behaviour it relies on.
     assert 'LaunchService.run_async' in ast.get_docstring(ast.parse(path.read_text()))
 

@@ -28,6 +28,8 @@ from ifir_ros.runtime.loader import ControllerLoader  # noqa: E402
 from ifir_ros.runtime.scheduling import steal_seconds  # noqa: E402
 from ifir_ros.supervisor import fresh_domain_id, graph_env, node_command  # noqa: E402
 
+COMMAND_TIMEOUT = 0.02   # [s] the bridge's default command_timeout
+
 
 def _slow_file(path, megabytes=3):
     """A regular YAML file whose parse alone takes far longer than a 1 s load timeout: a flow
@@ -46,11 +48,11 @@ def _worst_gap(rec, after, before):
     return float(np.max(np.diff(sent)))
 
 
-def _graph(tmp_path, **controller):
+def _graph(tmp_path, bridge=BRIDGE, **controller):
     good = tmp_path / 'pi.yaml'
     save_controller(good, ifir_spec(0.5, 5.0))
     params = write_params(tmp_path / 'p.yaml', {
-        'bridge': BRIDGE, 'controller': dict(LENIENT, controller_file=str(good),
+        'bridge': bridge, 'controller': dict(LENIENT, controller_file=str(good),
                                              diagnostics_period=0.1, **controller)})
     s = Session(tmp_path, params)
     s.graph.start('bridge')
@@ -60,6 +62,11 @@ def _graph(tmp_path, **controller):
     return s, good
 
 
+def _update_subscribers(s):
+    return sorted(i.node_name for i in
+                  s.graph.node.get_subscriptions_info_by_topic('/controller/update'))
+
+
 def _latest_diag(s, since):
     assert s.drive(0.3, 10.0, until=lambda: bool(s.controller_diags(since=since)))
     return s.controller_diags(since=since)[-1]
@@ -67,10 +74,17 @@ def _latest_diag(s, since):
 
 # -- (a) an 8 MiB controller/update: refused by name, counted, and the loop keeps commanding -----
 def test_an_oversized_update_is_refused_by_name_and_the_loop_keeps_commanding(tmp_path):
+    """The bridge keeps its default 20 ms ``command_timeout`` (a real FR3's 20 lost packets): the
+    message is received by the loader's worker process, so its size costs the loop nothing."""
     small = tmp_path / 'small.yaml'
     save_controller(small, ifir_spec(0.6, 5.0))
-    s, _ = _graph(tmp_path)
+    bridge = {k: v for k, v in BRIDGE.items() if k != 'command_timeout'}
+    s, _ = _graph(tmp_path, bridge=bridge)
     try:
+        assert s.get_param('bridge', 'command_timeout') == pytest.approx(COMMAND_TIMEOUT)
+        # Received by the worker's node, not by the control process.
+        assert s.graph.spin_until(lambda: _update_subscribers(s) == ['controller_update'], 300), \
+            _update_subscribers(s)
         update = s.graph.node.create_publisher(String, 'controller/update', LATCHED_QOS)
         n_errors = len(s.errors)
         steal0, t0 = steal_seconds(), time.time()
@@ -81,6 +95,7 @@ def test_an_oversized_update_is_refused_by_name_and_the_loop_keeps_commanding(tm
         t1, stolen = time.time(), steal_seconds() - steal0
         assert s.rec.wait_for_states(until=t1)
         gap = _worst_gap(s.rec, t0, t1)
+        print(f'8 MiB update: worst command gap {1e3 * gap:.1f} ms ({1e3 * stolen:.0f} ms stolen)')
         d = _latest_diag(s, since=time.monotonic())
         # Refused before anything reached the worker: nothing is pending, and it is counted.
         assert d['updates_too_large'] == '1' and d['loads_pending'] == '0', d
@@ -96,8 +111,7 @@ def test_an_oversized_update_is_refused_by_name_and_the_loop_keeps_commanding(tm
     _no_traceback(s, 'bridge', 'controller')
     log = s.graph.log('controller')
     assert f'message of {(8 << 20) + 9} bytes refused (limit {MAX_UPDATE_BYTES} bytes)' in log, log
-    print(f'8 MiB update: worst command gap {1e3 * gap:.1f} ms ({1e3 * stolen:.0f} ms stolen)')
-    assert gap <= LOAD_COMMAND_GAP_BOUND + stolen, (gap, stolen)
+    assert gap <= COMMAND_TIMEOUT + stolen, (gap, stolen)
 
 
 # -- (b) controller_file / pid_file set to a FIFO or /dev/zero: refused at the set --------------
@@ -208,3 +222,113 @@ def test_the_loader_times_out_a_load_and_its_new_worker_takes_the_next(tmp_path)
     assert loader.timed_out == 1
     # The replacement worker starts in a thread: no poll spends the process start on its caller.
     assert max(poll_cpu) <= 0.010 + stolen, (max(poll_cpu), stolen)
+
+
+# -- the loader's own update listener: a latched update published before the worker starts, the
+#    size refusal, a replacement worker that skips the latched update already handled ---------
+def _take(loader, n, timeout=600):
+    results, end = [], time.monotonic() + timeout
+    while len(results) < n and time.monotonic() < end:
+        time.sleep(0.01)
+        results += loader.poll()
+    assert len(results) == n, results
+    return results
+
+
+def _gain(result):
+    assert result.spec is not None and result.passive, result.why
+    return float(result.spec.H[0, 0, 0])
+
+
+def test_the_loader_worker_receives_updates_and_a_new_worker_skips_those_handled(tmp_path,
+                                                                                  monkeypatch):
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(fresh_domain_id()))   # the worker inherits it
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from ifir_ros.nodes.update_listener import UpdateListener
+    first, second = tmp_path / 'first.yaml', tmp_path / 'second.yaml'
+    save_controller(first, ifir_spec(0.5, 5.0))
+    save_controller(second, ifir_spec(0.7, 5.0))
+    slow = _slow_file(tmp_path / 'slow.yaml', megabytes=3)   # about 24 s of CPU to parse
+    context = Context()
+    context.init([])
+    node = Node('publisher', context=context, start_parameter_services=False)
+    try:
+        pub = node.create_publisher(String, '/ns/controller/update', LATCHED_QOS)
+        pub.publish(String(data=first.read_text()))   # before the worker exists: latched
+        loader = ControllerLoader(timeout=5.0, update_tag='update',
+                                  listener=UpdateListener('/ns/controller/update',
+                                                          'controller_update', '/ns'))
+        try:
+            (got,) = _take(loader, 1)
+            assert got.tag == 'update' and _gain(got) == pytest.approx(0.5)
+            pub.publish(String(data='x' * (8 << 20)))
+            (big,) = _take(loader, 1)
+            assert big.spec is None and big.too_large, big
+            assert f'message of {(8 << 20) + 9} bytes refused' in big.why, big.why
+            old_pid = loader.worker_pid.result(timeout=600)
+            # A load past the timeout replaces the worker; the new one is latched the 8 MiB
+            # update again and ignores it (no second refusal).
+            loader.submit(str(slow), 'slow')
+            (late,) = _take(loader, 1)
+            assert late.tag == 'slow' and 'load timed out' in late.why, late
+            end = time.monotonic() + 600
+            while loader.replays_skipped < 1 and time.monotonic() < end:
+                time.sleep(0.01)
+                assert loader.poll() == []
+            assert loader.replays_skipped == 1
+            new_pid = loader.worker_pid.result(timeout=600)
+            assert new_pid != old_pid
+            pub.publish(String(data=second.read_text()))   # a new publication is loaded
+            (got,) = _take(loader, 1)
+            assert got.tag == 'update' and _gain(got) == pytest.approx(0.7)
+            assert loader.replays_skipped == 1 and not loader.busy
+        finally:
+            loader.close()
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+    assert loader.listener_stopped   # its rclpy context shut down before the worker was stopped
+    for pid in (old_pid, new_pid):
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
+def test_an_update_past_the_timeout_is_refused_once_and_not_loaded_again(tmp_path, monkeypatch):
+    """A slow update kills its worker; the new worker is latched it again and must ignore it
+    (else each worker would time out on it in turn)."""
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(fresh_domain_id()))
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from ifir_ros.nodes.update_listener import UpdateListener
+    good = tmp_path / 'good.yaml'
+    save_controller(good, ifir_spec(0.7, 5.0))
+    slow_text = _slow_file(tmp_path / 'slow.yaml', megabytes=3).read_text()
+    assert len(slow_text) < MAX_UPDATE_BYTES   # refused for its time, not its size
+    context = Context()
+    context.init([])
+    node = Node('publisher', context=context, start_parameter_services=False)
+    try:
+        pub = node.create_publisher(String, '/controller/update', LATCHED_QOS)
+        loader = ControllerLoader(timeout=1.0, update_tag='update',
+                                  listener=UpdateListener('/controller/update',
+                                                          'controller_update', '/'))
+        try:
+            loader.worker_pid.result(timeout=600)
+            pub.publish(String(data=slow_text))
+            (late,) = _take(loader, 1)
+            assert late.tag == 'update' and 'load timed out after 1 s' in late.why, late
+            end = time.monotonic() + 600
+            while loader.replays_skipped < 1 and time.monotonic() < end:
+                time.sleep(0.01)
+                assert loader.poll() == []
+            assert loader.replays_skipped == 1 and loader.timed_out == 1
+            pub.publish(String(data=good.read_text()))
+            (got,) = _take(loader, 1)
+            assert _gain(got) == pytest.approx(0.7) and loader.timed_out == 1
+        finally:
+            loader.close()
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+    assert loader.listener_stopped

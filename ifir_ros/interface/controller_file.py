@@ -29,8 +29,9 @@ MAX_FILE_BYTES = 256 << 20
 # A controller/update message (its serialized size). The largest controller the trainer can make
 # within its Gram memory limit ((order + 1) x channels <= 9459, e.g. 1350 taps on 7 joints) is a
 # 1.7 MB file, the order-4000 3x3 file of the tests 0.93 MB. rclpy takes a message whole, holding
-# the GIL, before anything can look at it (about 1.5 ms of CPU per MiB): the bound keeps what is
-# accepted, and then copied on to the loader's worker, to about 6 ms of the control thread.
+# the GIL, before anything can look at it (about 1.5 ms of CPU per MiB): in realtime the loader's
+# worker process takes it (never the control process), and the bound keeps what it decodes and
+# certifies to what the trainer can make.
 MAX_UPDATE_BYTES = 4 << 20
 _PASSIVITY_NUMBERS = ('min_eig_F', 'bound', 'eps', 'gamma_min_eig')
 
@@ -176,8 +177,9 @@ def update_text(data):
 
     The message as the middleware delivers it to a raw subscription (CDR: a 4-byte encapsulation
     header whose second byte gives the byte order, then a uint32 length that counts the
-    terminating NUL, then the characters). Decoded here rather than by rclpy so that the loader's
-    worker, which imports no ROS, does it off the control path.
+    terminating NUL, then the characters). Decoded here rather than by rclpy: a raw subscription
+    lets the size be checked before anything is decoded, and the loader's worker and the lockstep
+    node decode alike.
 
     Raises
     ------

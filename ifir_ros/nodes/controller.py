@@ -18,9 +18,15 @@ on the state that completes a period (with ``reference_lockstep``, once its refe
 Safety in realtime: a hot swap (``controller/update``, or the ``controller_file`` / ``pid_file`` /
 ``mode`` parameters) is read and certified by `ControllerLoader`'s worker process while the loop
 keeps commanding the controller in force, and swapped in at a tick; a refused file leaves the old
-controller running (a refused parameter is set back to its old value). ``controller/update`` is
-subscribed raw: a message over 4 MiB (``controller_file.MAX_UPDATE_BYTES``) is refused by name,
-counted (``updates_too_large``) and never decoded; the worker decodes the rest. A path that is not
+controller running (a refused parameter is set back to its old value). In realtime the node does
+not subscribe to ``controller/update`` itself: a message of megabytes, taken in this process,
+would stall the loop past a robot's 20 ms communication timeout. The worker does, as the node
+``<name>_update`` in this node's namespace (`ifir_ros.nodes.update_listener`), on the topic name
+this node resolves (namespace and remaps applied): a message over 4 MiB
+(``controller_file.MAX_UPDATE_BYTES``) is refused by name, counted (``updates_too_large``) and
+never decoded; the worker decodes and certifies the rest, and the result is swapped in at a tick.
+In lockstep (the simulator waits for the loop anyway) the node subscribes itself, raw, refuses an
+oversized message the same way and loads the rest inline. A path that is not
 a regular file (a FIFO, ``/dev/zero``) is refused at the parameter set and at start-up, and a load
 still running after ``load_timeout`` is refused, its worker killed and restarted
 (``loads_timed_out``). ``franka/error`` (String, transient local) is watched: while the robot is
@@ -47,6 +53,7 @@ from ifir_ros.interface.controller_file import (check_controller_path, check_upd
                                                 load_controller, load_controller_message,
                                                 load_controller_text)
 from ifir_ros.nodes.overrides import declare_overrides
+from ifir_ros.nodes.update_listener import UpdateListener
 from ifir_ros.nodes.common import (COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, JointNameMap,
                                    REFERENCE_QOS, STATE_QOS, ConfigRefused, declare_schema,
                                    diagnostic_array, run_node, schema_callback,
@@ -121,7 +128,9 @@ class ControllerNode(Node):
         self._bridge_listens = False
         # Realtime loads run in a worker process; lockstep loads stay inline (the simulator waits
         # for the command anyway, and the swap then lands on the same tick in every run).
-        self.loader = None if self.lockstep else ControllerLoader(timeout=v['load_timeout'])
+        self.loader = None if self.lockstep else ControllerLoader(
+            timeout=v['load_timeout'], listener=UpdateListener.of(self),
+            update_tag=('update', None, None))
         # The loader's pipe threads share the GIL with the loop: wait at most 0.5 ms for it.
         sys.setswitchinterval(_SWITCH_INTERVAL)
         self._create_interfaces(v)
@@ -142,10 +151,11 @@ class ControllerNode(Node):
         self.sub_state = self.create_subscription(JointState, 'franka/joint_states', self.on_state,
                                                   STATE_QOS)
         self._subscribe_references(v)
-        # Raw: a message's size is checked before it is decoded, and the loader's worker decodes
-        # what is accepted (rclpy's take itself still copies the whole message on this thread).
-        self.create_subscription(String, 'controller/update', self.on_update, LATCHED_QOS,
-                                 raw=True)
+        if self.lockstep:
+            # Raw: a message's size is checked before it is decoded. In realtime the loader's
+            # worker subscribes instead (rclpy's take copies the whole message on this thread).
+            self.create_subscription(String, 'controller/update', self.on_update, LATCHED_QOS,
+                                     raw=True)
         self.create_subscription(String, 'franka/error', self.on_robot_error, LATCHED_QOS)
         if not self.lockstep:
             self.create_timer(self.clock.timer_period, self.on_timer)
@@ -351,8 +361,9 @@ class ControllerNode(Node):
     # ----------------------------------------------------------------- hot swap and parameters
     @guarded
     def on_update(self, data):
-        """A serialized ``controller/update`` message: refused here when over the size bound,
-        else decoded, read and certified by the loader's worker (inline in lockstep)."""
+        """A serialized ``controller/update`` message in lockstep: refused when over the size
+        bound, else decoded, read and certified inline (in realtime the loader's worker
+        receives the updates, and `_take_load` takes its results)."""
         try:
             check_update_size(len(data))
         except InputError as exc:
@@ -360,10 +371,6 @@ class ControllerNode(Node):
             self.runtime.counts['rejected_loads'] += 1
             self.get_logger().error(f'controller update refused, keeping the current controller: '
                                     f'{exc}')
-            return
-        if self.loader is not None:
-            self.loader.submit(data, ('update', None, None), kind='message')
-            self.get_logger().info('controller update received: loading it off the control path')
             return
         try:
             spec = load_controller_message(data)
@@ -376,6 +383,9 @@ class ControllerNode(Node):
     def _take_load(self, result):
         """Swap in a finished load at this tick, or log why it was refused (old controller stays)."""
         source, name, old = result.tag
+        if source == 'update':
+            self.get_logger().info('controller update received by the loader worker')
+            self.updates_too_large += int(result.too_large)
         try:
             if result.spec is None:
                 raise InputError('controller', result.why)

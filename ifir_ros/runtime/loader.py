@@ -15,21 +15,41 @@ A load that takes longer than the loader's ``timeout`` (from the moment the work
 is refused: `poll` kills the worker, starts a new one, and hands the loads queued behind it to the
 new worker. A source is a file path, YAML text, or a serialized ``controller/update`` message
 (decoded in the worker, so that the control thread never decodes its text).
+
+Updates received by the worker: given a ``listener`` (the node's `UpdateListener`, a picklable
+callable; this module never imports it, so the runtime layer stays free of rclpy), each worker
+runs it in a thread of its own, and so subscribes to ``controller/update`` itself: a message of
+megabytes is reassembled and taken in the worker, never in the control process. A message over
+`MAX_UPDATE_BYTES` is refused by name undecoded (``LoadResult.too_large``); the rest is decoded
+and certified as a ``'message'`` load, and comes back through `poll` tagged ``update_tag``. An
+update still running after ``timeout`` is refused and its worker replaced, as a submitted load.
+
+A new worker receives the latched messages again (transient local). The rule: the loader keeps
+the keys (writer's timestamp and sequence number) of the updates it handed back, and hands them
+to each new worker, which ignores those. An update cut off by another load's timeout was not
+handed back, and so the new worker loads it again.
 """
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 import multiprocessing
 import os
+import queue
 import threading
 import time
+import zlib
 
 from ifir_ros.core.errors import IfirError
 
-__all__ = ['LoadResult', 'ControllerLoader', 'load_and_check', 'WORKER_NICENESS']
+__all__ = ['LoadResult', 'ControllerLoader', 'load_and_check', 'check_update', 'WORKER_NICENESS']
 
 # The worker yields the CPU to the node processes of the graph (a 2-core machine runs them all).
 WORKER_NICENESS = 10
+# [s] How long `ControllerLoader.close` waits for the worker's update listener to shut its rclpy
+# context down before the worker is killed (a context killed is reclaimed by its peers' leases).
+STOP_WAIT = 2.0
+_READ_PERIOD = 0.5    # [s] how often the update reader looks whether its worker was replaced
+_HANDLED_KEPT = 64    # update keys handed to a new worker (one per latched writer is enough)
 
 
 @dataclass
@@ -46,12 +66,53 @@ class LoadResult:
         The certificate recomputed from the coefficients.
     why : str
         Why the certificate fails ('' when it holds), or why the file was refused.
+    too_large : bool
+        An update refused for its size, undecoded.
     """
 
     tag: object
     spec: object
     passive: bool
     why: str
+    too_large: bool = False
+
+
+def _init_worker(listener=None, events=None, stop=None, handled=()):
+    """Worker start: normal priority, then the ``controller/update`` listener if there is one."""
+    _lower_priority()
+    if listener is not None:
+        threading.Thread(target=_serve_updates, args=(listener, events, stop, set(handled)),
+                         name='update_listener', daemon=True).start()
+
+
+def _serve_updates(listener, events, stop, handled):
+    """Run ``listener`` in the worker; each new message is checked here and reported on
+    ``events`` (('start', key), then ('done', key, spec, passive, why, too_large); or
+    ('skipped', key) for one already handled)."""
+    def deliver(data, key):
+        key = key + (len(data), zlib.crc32(data))
+        if key in handled:   # handled by an earlier worker, latched to this one again
+            events.put(('skipped', key))
+            return
+        handled.add(key)
+        events.put(('start', key))
+        events.put(('done', key) + check_update(data))
+
+    try:
+        listener(deliver, stop)
+    finally:
+        events.put(('stopped',))
+
+
+def check_update(data):
+    """(spec, passive, why, too_large) of a serialized ``controller/update`` message: refused
+    undecoded over `MAX_UPDATE_BYTES`, else decoded and certified as `load_and_check` does."""
+    from ifir_ros.interface.controller_file import check_update_size
+    try:
+        check_update_size(len(data))
+    except IfirError as exc:
+        return None, False, str(exc), True
+    return load_and_check(data, 'message') + (False,)
 
 
 def _lower_priority():
@@ -119,6 +180,11 @@ class ControllerLoader:
     timeout : float or None
         [s] A load still running this long after the worker could start it is refused and the
         worker replaced (None: no limit).
+    listener : callable or None
+        Picklable; called in each worker as ``listener(deliver, stop)`` to receive the
+        ``controller/update`` messages there (see the module docstring). None: no updates.
+    update_tag : object
+        The ``tag`` of the results of those updates.
 
     Notes
     -----
@@ -127,12 +193,19 @@ class ControllerLoader:
     the loads submitted meanwhile are sent to it once it is up.
     """
 
-    def __init__(self, timeout=None):
+    def __init__(self, timeout=None, listener=None, update_tag='update'):
         self.timeout = timeout
         self.timed_out = 0
+        self.replays_skipped = 0   # latched updates a new worker received again and ignored
+        self.listener_stopped = None   # after close: whether the listener shut its context down
+        self._listener, self._update_tag = listener, update_tag
         self._jobs = []
+        self._updates = []          # finished updates, not yet taken by poll
+        self._update = None         # [key, started] of the update the worker is on
+        self._handled = []          # keys of the updates handed back (the newest _HANDLED_KEPT)
         self._lock = threading.Lock()
         self._pool = None
+        self._stop = self._reader = None
         self._generation = 0
         self._starter = None
         self._start(0)
@@ -140,7 +213,13 @@ class ControllerLoader:
     def _start(self, generation):
         """Start a worker; it replaces the current one unless a newer restart superseded it."""
         context = multiprocessing.get_context('spawn')
-        pool = ProcessPoolExecutor(max_workers=1, mp_context=context, initializer=_lower_priority)
+        events = stop = None
+        if self._listener is not None:
+            events, stop = context.Queue(), context.Event()
+        with self._lock:
+            handled = tuple(self._handled)
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=context, initializer=_init_worker,
+                                   initargs=(self._listener, events, stop, handled))
         warm = pool.submit(_warm_up)
         with self._lock:
             current = generation == self._generation
@@ -149,14 +228,52 @@ class ControllerLoader:
                 for job in self._jobs:
                     if job.future is None:
                         self._send(job)
+                if events is not None:
+                    self._stop = stop
+                    self._reader = threading.Thread(target=self._read_events,
+                                                    args=(events, generation),
+                                                    name='loader_updates', daemon=True)
+                    self._reader.start()
         if not current:
             self._kill(pool)
             pool.shutdown(wait=False, cancel_futures=True)
 
+    def _read_events(self, events, generation):
+        """Reader thread: take the worker's update events (see `_serve_updates`) until it stops
+        or is replaced."""
+        while True:
+            try:
+                event = events.get(timeout=_READ_PERIOD)
+            except queue.Empty:
+                if generation != self._generation:
+                    return
+                continue
+            except Exception:  # noqa: BLE001 - a worker killed while it wrote
+                return
+            if event[0] == 'stopped':
+                return
+            with self._lock:
+                if generation != self._generation:
+                    return   # its update, if any, is not handled: the new worker gets it again
+                if event[0] == 'skipped':
+                    self.replays_skipped += 1
+                elif event[0] == 'start':
+                    self._update = [event[1], None]
+                else:
+                    _, key, spec, passive, why, too_large = event
+                    self._update = None
+                    self._remember(key)
+                    self._updates.append(LoadResult(self._update_tag, spec, passive, why,
+                                                    too_large))
+
+    def _remember(self, key):
+        self._handled = (self._handled + [key])[-_HANDLED_KEPT:]
+
     @property
     def busy(self):
-        """Whether a submitted load has not been taken by `poll` yet."""
-        return bool(self._jobs)
+        """Whether a load (submitted, or an update the worker received) has not been taken by
+        `poll` yet."""
+        return bool(self._jobs or self._updates or self._update)
 
     def submit(self, source, tag, kind='path'):
         """Start loading ``source`` (see `load_and_check` for ``kind``); returns at once."""
@@ -185,21 +302,35 @@ class ControllerLoader:
         """
         now = time.monotonic() if now is None else now
         done = []
-        overdue = None
+        overdue = []
         with self._lock:   # a restarting worker's thread walks the same queue
             while self._jobs and self._jobs[0].future is not None and self._jobs[0].future.done():
                 job = self._jobs.pop(0)
                 done.append(self._result(job.tag, job.future))
+            done += self._updates
+            self._updates = []
             self._head_started(now)
             if self._jobs and self._overdue(self._jobs[0], now):
-                overdue = self._jobs.pop(0)
-        if overdue is not None:
-            self.timed_out += 1
+                overdue.append(self._jobs.pop(0).tag)
+            if self._update_overdue(now):
+                overdue.append(self._update_tag)
+                self._remember(self._update[0])   # a new worker must not load it again
+                self._update = None
+        if overdue:
+            self.timed_out += len(overdue)
             self._restart()
-            done.append(LoadResult(overdue.tag, None, False, f'load timed out after '
-                                   f'{self.timeout:g} s (the loader worker was killed and '
-                                   'restarted)'))
+        done += [LoadResult(tag, None, False, f'load timed out after {self.timeout:g} s (the '
+                            'loader worker was killed and restarted)') for tag in overdue]
         return done
+
+    def _update_overdue(self, now):
+        """Whether the worker's update runs past the timeout (its clock starts at the first poll
+        that sees it with the worker warmed up, as a submitted load's does)."""
+        if self._update is None or self.timeout is None:
+            return False
+        if self._update[1] is None and self.worker_pid.done():
+            self._update[1] = now
+        return self._update[1] is not None and now - self._update[1] > self.timeout
 
     def _head_started(self, now):
         """Start the head load's clock once the worker is up and has it (warm-up excluded)."""
@@ -216,6 +347,7 @@ class ControllerLoader:
         with self._lock:
             pool, self._pool = self._pool, None
             self._generation += 1
+            self._update = self._stop = None   # an update cut off is received again (latched)
             for job in self._jobs:
                 job.future = job.started = None
         if pool is not None:
@@ -243,8 +375,15 @@ class ControllerLoader:
 
         The worker is terminated rather than waited for (a large load may take seconds), then the
         pool is shut down with ``wait=True``: a pool left running at interpreter exit has its exit
-        hook write to a pipe that is already closed, which prints a traceback.
+        hook write to a pipe that is already closed, which prints a traceback. A listener is
+        stopped first (its rclpy context shut down), waited for at most `STOP_WAIT`.
         """
+        with self._lock:
+            stop, reader = self._stop, self._reader
+        if stop is not None:
+            stop.set()
+            reader.join(STOP_WAIT)
+            self.listener_stopped = not reader.is_alive()
         with self._lock:
             pool, self._pool = self._pool, None
             self._generation += 1   # a worker still starting stops itself

@@ -324,11 +324,9 @@ class VelocityControllerRuntime:
         self._t_ref = None
         self._stale = False
         self._ref_timed_out = False
-        self._offset = np.zeros(self.nc)
+        self._fresh_history()
         self._offset_decays = False
-        self._e_hist = []
         self._ramp = False
-        self._r_seen = None
         self.last_u = np.zeros(self.nc)
         self.last_e = np.zeros(self.nc)
         self.last_y = np.zeros(self.nc)
@@ -502,9 +500,7 @@ class VelocityControllerRuntime:
         self._check(spec)
         self.controller = self._make(spec)
         self.spec = spec
-        self._offset = np.zeros(self.nc)
-        self._e_hist = []
-        self._r_seen = None
+        self._fresh_history()
         if self.mode == 'hold':
             return
         self.mode = spec.kind
@@ -530,9 +526,7 @@ class VelocityControllerRuntime:
         if self.controller is None:
             self.controller = self._make(spec)
             self.spec = spec
-            self._offset = np.zeros(self.nc)
-            self._e_hist = []
-            self._r_seen = None
+            self._fresh_history()
             if self.mode != 'hold':
                 self.mode = spec.kind
             return
@@ -565,8 +559,7 @@ class VelocityControllerRuntime:
             self._enter_hold()
         elif mode != 'hold' and self.mode == 'hold':
             self.controller.reset()
-            self._offset = np.zeros(self.nc)
-            self._e_hist = []
+            self._fresh_history()
         self.mode = mode
 
     def _enter_hold(self):
@@ -574,9 +567,7 @@ class VelocityControllerRuntime:
             self._q_hold = self._q.copy()
         if self.controller is not None:
             self.controller.reset()
-        self._offset = np.zeros(self.nc)
-        self._e_hist = []
-        self._r_seen = None
+        self._fresh_history()
         self.mode = 'hold'
 
     def set_robot_error(self, error):
@@ -649,9 +640,15 @@ class VelocityControllerRuntime:
     def _restart_law(self):
         if self.controller is not None:
             self.controller.reset()
+        self._fresh_history()
+        self._ramp = None   # (t0, y0) once the first tick after the restart has run
+
+    def _fresh_history(self):
+        """Forget the law's past: the bumpless-swap offset, the error history a kind change
+        primes the new law on, and the rate limiter's last reference (it restarts from the
+        measured velocity)."""
         self._offset = np.zeros(self.nc)
         self._e_hist = []
-        self._ramp = None   # (t0, y0) once the first tick after the restart has run
         self._r_seen = None
 
     def _ramped(self, t, r, y):

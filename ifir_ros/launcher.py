@@ -75,8 +75,7 @@ def override_args(path, nodes, overrides):
         Naming ``NODE.NAME``: a node that is not in the graph, a name the schema does not know, or
         a value it refuses.
     """
-    from ifir_ros.interface.schemas import BRIDGE_SCHEMA, CONTROLLER_SCHEMA, PROBE_SCHEMA, TRAINER_SCHEMA
-    schemas = {s.node: s for s in (BRIDGE_SCHEMA, CONTROLLER_SCHEMA, PROBE_SCHEMA, TRAINER_SCHEMA)}
+    from ifir_ros.interface.schemas import NODE_SCHEMAS as schemas
     doc = load_parameter_file(path, field='experiment') if overrides else {}
     args = {}
     for node, values in overrides.items():

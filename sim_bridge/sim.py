@@ -267,11 +267,6 @@ class Fr3Sim(FlangeKinematics):
         self._missed, self._fresh = 0, False
         self._freeze_update()
 
-    @property
-    def brakes_engaged(self):
-        """True while the arm joints are braked: after an abort, or held by :meth:`engage_brakes`."""
-        return self._brake_q is not None
-
     def engage_brakes(self):
         """Hold the arm at rest where it is, as the abort's brake does but without an error.
 

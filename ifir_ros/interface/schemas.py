@@ -515,11 +515,15 @@ def trainer_config(values):
     return TrainerConfig(TRAINER_SCHEMA.validate(values, allow_unknown=ROS_BUILTIN))
 
 
+# Each node's parameter schema by node name.
+NODE_SCHEMAS = {schema.node: schema for schema in (BRIDGE_SCHEMA, CONTROLLER_SCHEMA, PROBE_SCHEMA,
+                                                   TRAINER_SCHEMA)}
+
+
 # The top-level sections an experiment or parameter file of the package may hold, besides ``/**``:
 # one per node, and ``experiment`` (read by ifir_experiment only). The trainer reads such a whole
 # file; a section none of them reads is refused by name (`check_sections`).
-FILE_SECTIONS = tuple(schema.node for schema in (BRIDGE_SCHEMA, CONTROLLER_SCHEMA, PROBE_SCHEMA,
-                                                 TRAINER_SCHEMA)) + ('experiment',)
+FILE_SECTIONS = tuple(NODE_SCHEMAS) + ('experiment',)
 
 
 def load_trainer_config(path):

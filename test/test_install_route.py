@@ -24,6 +24,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from node_report import controller_node_report
+
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH_FILES = sorted((REPO / 'launch').glob('*.launch.py'))
 EFFORT_YAML = REPO / 'config' / 'franka' / 'effort_controller.yaml'
@@ -259,22 +261,12 @@ def test_fr3_launch_names_the_joints_as_franka_bringup():
 @pytest.fixture(scope='module')
 def controller_node_interface():
     """Publishers, ``joints`` default and command joint order of a controller node in mode hold."""
-    code = ('import json, rclpy\n'
-            'from ifir_ros.nodes.common import JOINT_NAMES\n'
-            'from ifir_ros.nodes.controller import ControllerNode\n'
-            "rclpy.init(args=['--ros-args', '-p', 'mode:=hold'])\n"
-            'node = ControllerNode()\n'
-            'pubs = node.get_publisher_names_and_types_by_node(node.get_name(), node.get_namespace())\n'
-            "print(json.dumps({'publishers': dict((n, t) for n, t in pubs),\n"
-            "                  'joints': node.get_parameter('joints').value,\n"
-            "                  'command_joints': list(JOINT_NAMES)}))\n"
-            'node.destroy_node()\n'
-            'rclpy.try_shutdown()\n')
-    env = dict(os.environ, PYTHONPATH=str(REPO), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
-                         timeout=60)
-    assert out.returncode == 0, out.stderr
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return controller_node_report(
+        ['-p', 'mode:=hold'],
+        "{'publishers': dict(node.get_publisher_names_and_types_by_node(node.get_name(), "
+        "node.get_namespace())), 'joints': node.get_parameter('joints').value, "
+        "'command_joints': list(JOINT_NAMES)}",
+        imports='from ifir_ros.nodes.common import JOINT_NAMES\n')
 
 
 def test_effort_controller_config_matches_the_controller_node(controller_node_interface):
@@ -347,23 +339,13 @@ def test_joint_names_follow_franka_description():
 
 
 def test_controller_node_takes_prefixed_joint_names():
-    code = ('import json, rclpy\n'
-            'from ifir_ros.nodes.controller import ControllerNode\n'
-            "rclpy.init(args=['--ros-args', '-p', 'mode:=hold', '-p', 'arm_prefix:=left',\n"
-            "                 '-p', 'joints:=[left_fr3_joint6, left_fr3_joint7]'])\n"
-            'node = ControllerNode()\n'
-            "print(json.dumps({'param': node.get_parameter('joints').value,\n"
-            "                  'runtime': list(node.runtime.config.joints)}))\n"
-            'node.destroy_node()\n'
-            'rclpy.try_shutdown()\n')
-    env = dict(os.environ, PYTHONPATH=str(REPO), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
-                         timeout=60)
-    assert out.returncode == 0, out.stderr
-    got = json.loads(out.stdout.strip().splitlines()[-1])
+    got = controller_node_report(
+        ['-p', 'mode:=hold', '-p', 'arm_prefix:=left', '-p', 'joints:=[left_fr3_joint6, left_fr3_joint7]'],
+        "{'param': node.get_parameter('joints').value, 'runtime': list(node.runtime.config.joints)}")
     assert got == {'param': ['left_fr3_joint6', 'left_fr3_joint7'],
                    'runtime': ['fr3_joint6', 'fr3_joint7']}
     # The unprefixed name is refused for a prefixed arm: exit 2, naming joints.
+    env = dict(os.environ, PYTHONPATH=str(REPO), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     out = subprocess.run([sys.executable, '-m', 'ifir_ros.nodes.controller', '--ros-args',
                           '-p', 'mode:=hold', '-p', 'arm_prefix:=left', '-p', 'joints:=[fr3_joint7]'],
                          env=env, capture_output=True, text=True, timeout=60)

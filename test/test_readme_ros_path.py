@@ -33,6 +33,8 @@ import numpy as np
 import pytest
 import yaml
 
+from node_report import controller_node_report
+
 REPO = Path(__file__).resolve().parents[1]
 README = (REPO / 'README.md').read_text()
 MARK = '<!-- readme-ros-path:'
@@ -106,19 +108,9 @@ def test_the_ros2_launch_order_matches():
 
 def _subscriptions(params):
     """{topic: [types]} the controller node subscribes with ``params`` (mode hold)."""
-    code = ('import json, rclpy\n'
-            'from ifir_ros.nodes.controller import ControllerNode\n'
-            f'rclpy.init(args={["--ros-args", "-p", "mode:=hold", *params]!r})\n'
-            'node = ControllerNode()\n'
-            'subs = node.get_subscriber_names_and_types_by_node(node.get_name(), node.get_namespace())\n'
-            'print(json.dumps(dict(subs)))\n'
-            'node.destroy_node()\n'
-            'rclpy.try_shutdown()\n')
-    env = dict(os.environ, PYTHONPATH=str(REPO), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
-                         timeout=60)
-    assert out.returncode == 0, out.stderr
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return controller_node_report(
+        ['-p', 'mode:=hold', *params],
+        'dict(node.get_subscriber_names_and_types_by_node(node.get_name(), node.get_namespace()))')
 
 
 def _fill(msg, values, where):

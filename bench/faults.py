@@ -1,4 +1,4 @@
-"""Fault injection on the realtime graph (issue 14): one run, every fault, a figure per fault.
+"""Fault injection on the realtime graph: one run, every fault, a figure per fault.
 
 Bridge + controller (joint 7 PI, reference +-0.3 rad/s) with libfranka's 20 ms command timeout,
 then bridge + probe. Faults, in order: hot swaps of an order-4000 controller asking for a 2^21-point

@@ -1,4 +1,4 @@
-"""One-at-a-time sensitivity of the iFIR-vs-PID sign to each calibrated plant value (issue 13).
+"""One-at-a-time sensitivity of the iFIR-vs-PID sign to each calibrated plant value.
 
 Usage: ``python bench/sensitivity.py [EXPERIMENT ...] [--params a,b] [--save DIR]`` (default
 ``joint_nominal``). Runs the experiment with the calibrated plant (the baseline), then once per end of

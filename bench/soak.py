@@ -1,4 +1,4 @@
-"""Soak of the realtime bridge + controller graph (issue 6): prints its figures and a verdict.
+"""Soak of the realtime bridge + controller graph: prints its figures and a verdict.
 
 Runs the realtime graph for ``--duration`` s (default 600) with the joint-7 velocity reference
 changing every ``--hold`` s (back and forth at random speeds up to 0.5 rad/s, re-sent at 20 Hz). Figures: aborts seen on

@@ -1,4 +1,4 @@
-"""Passive iFIR against the VRFT PID on a flexible LTI joint probed with the paper's ten lines (issue 12).
+"""Passive iFIR against the VRFT PID on a flexible LTI joint probed with the paper's ten lines.
 
 The plant is FR3 joint 7 carrying a flexible beech strip / plate, linear, torque [Nm] -> joint
 velocity [rad/s], simulated exactly at 1 kHz (zero-order hold of its state-space model). It is
@@ -334,7 +334,7 @@ def trained():
 # near the PID's kp where the ideal controller dips at the resonance; its slowest closed-loop pole
 # (1.9 s against the PID's 0.5 s) leaves a longer settling tail. Issue 12 stays open on this.
 BEATS = [pytest.param(name, marks=pytest.mark.xfail(
-    strict=True, reason='issue 12: the PID wins on the plate probed with ten lines below its modes'))
+    strict=True, reason='the PID wins on the plate probed with ten lines below its modes'))
     if name == 'plate_0.8m' else name for name in PLANTS]
 
 

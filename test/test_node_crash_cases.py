@@ -1,4 +1,4 @@
-"""Node crash cases of issue 14: each bad parameter or request is a named error, never a traceback.
+"""Node crash cases: each bad parameter or request is a named error, never a traceback.
 
 Start-up refusals exit 2 with the parameter's name (the nodes' contract for a refused
 configuration); a bad ``~/train`` request is answered with the named error and the trainer stays up.

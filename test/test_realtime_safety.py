@@ -1,4 +1,4 @@
-"""Realtime safety of the robot side (issue 14), through the real node processes.
+"""Realtime safety of the robot side, through the real node processes.
 
 Each case runs a realtime graph (bridge + controller, or bridge + probe) in a private domain. The
 assertions are on events (aborts, refusals, swaps, the node still alive) and on bounds that hold on
@@ -348,7 +348,7 @@ def test_no_wind_up_through_an_abort_and_no_overshoot_after_recover(tmp_path):
     assert abs(np.mean(after[-300:]) - v) < 0.05, s.errors  # and it tracks again
 
 
-# -- issue 15: a stalled loop answers with the safe torque, not the last command -----------------
+# -- a stalled loop answers with the safe torque, not the last command -----------------
 def test_a_stalled_controller_loop_resumes_with_the_safe_torque(tmp_path):
     save_controller(tmp_path / 'pi.yaml', ifir_spec(0.5, 5.0))
     params = write_params(tmp_path / 'p.yaml', {
@@ -382,7 +382,7 @@ def test_a_stalled_controller_loop_resumes_with_the_safe_torque(tmp_path):
                for tau in first)
 
 
-# -- issue 14: a pause of the whole host is not the controller's communication loss -------------
+# -- a pause of the whole host is not the controller's communication loss -------------
 def test_a_host_pause_skips_ticks_and_a_controller_pause_still_aborts(tmp_path):
     # Both paused for longer than the old catch-up race allowed (half the 50 ms timeout, under the
     # 0.1 s after which the bridge never raced): no abort, the bridge counts the skipped ticks.

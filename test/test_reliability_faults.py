@@ -1,4 +1,4 @@
-"""Faults (issue 6): each ends in a safe torque and a diagnostic, never a crash loop.
+"""Faults: each ends in a safe torque and a diagnostic, never a crash loop.
 
 In-process cases drive the runtime objects against the real simulator; the process cases
 (bridge paused, controller killed -9 and restarted, probe and trainer killed -9 mid-work) run real

@@ -1,4 +1,4 @@
-"""Bad input, table-driven (issue 6): every case raises InputError naming the exact field.
+"""Bad input, table-driven: every case raises InputError naming the exact field.
 
 One table per kind of input: probe data, parameters, controller files, messages. The same bad
 inputs given to ``ifir_train`` exit 2 with one stderr line naming the field, no traceback, and leave

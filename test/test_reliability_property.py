@@ -1,4 +1,4 @@
-"""Property test (issue 6): the commanded torque never exceeds the limits, whatever the inputs.
+"""Property test: the commanded torque never exceeds the limits, whatever the inputs.
 
 hypothesis draws the space, the controller coefficients (any sign and size, up to overflow), the
 references (far beyond the velocity limits) and the measured states; every tick's torque must be

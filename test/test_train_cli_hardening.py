@@ -1,4 +1,4 @@
-"""``ifir_train`` against hostile input and faults (issue 14): one line naming the field, never a
+"""``ifir_train`` against hostile input and faults: one line naming the field, never a
 traceback, and an output set that readers see whole, old or new, never mixed."""
 import errno
 import io

@@ -175,7 +175,7 @@ def test_the_report_names_the_band_source_and_marks_an_extrapolated_prediction(d
 
 
 def test_results_rows_carry_the_band_beside_the_contract_s_predicted(data):
-    """results.json keeps ``predicted`` as CONTRACTS.md fixes it (pid / ifir / ifir_unconstrained,
+    """results.json keeps ``predicted`` as docs/interfaces.md fixes it (pid / ifir / ifir_unconstrained,
     numbers or null) and adds the band it was identified on beside it."""
     from ifir_ros.experiment.run import Outcome, load_setup, summary_rows
     setup = load_setup('joint_nominal')

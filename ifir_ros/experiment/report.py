@@ -24,7 +24,7 @@ def _fmt(x, digits=3):
 
 
 def results_json(outcome):
-    """The CONTRACTS.md results object (plus Bode points and wall times)."""
+    """The results object of docs/interfaces.md (plus Bode points and wall times)."""
     from .run import summary_rows
     setup = outcome.setup
     res = {'experiment': setup.name, 'rows': summary_rows(outcome),

@@ -3,7 +3,7 @@
 
 Ticks at 1 kHz on every ``franka/joint_states`` message (the bridge's lockstep_period_ticks must be
 1 in lockstep), publishes ``effort_controller/commands``, records u, y, q, dq, tau into a kill-safe
-rosbag2 MCAP directory plus ``probe.npz`` under ``out_dir`` (CONTRACTS.md), logs progress every
+rosbag2 MCAP directory plus ``probe.npz`` under ``out_dir`` (docs/interfaces.md), logs progress every
 10 %, and on completion announces the ``.npz`` path on ``probe/done`` (String, transient local).
 After completion it keeps holding the centre pose by PD.
 

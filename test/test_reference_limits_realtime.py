@@ -133,7 +133,8 @@ def test_step_to_the_limit_huge_values_and_repeated_names_stay_under_the_velocit
         run.graph.start('bridge')
         run.graph.start('controller')
         # The controller certifies the 500-tap iFIR before it runs: a loaded machine takes a while.
-        assert run.graph.spin_until(lambda: len(run.rec.commands) > 50, 120)
+        # The test's own state subscription may match after the controller's: wait for both.
+        assert run.graph.spin_until(lambda: len(run.rec.commands) > 50 and bool(run.rec.states), 120)
         run.send('rest', j7, [0.0], 0.3)
         q0 = run.joint7()[0]
         # (a) A step from 0 to the limit until joint 7 runs at it, then to -limit until it is back

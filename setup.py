@@ -1,15 +1,14 @@
 """ament_python package ifir_ros: builds with colcon on a ROS machine and installs with pip elsewhere."""
 from glob import glob
 
-from setuptools import Extension, setup
+from setuptools import Extension, find_packages, setup
 
 PACKAGE = 'ifir_ros'
 
 setup(
     name=PACKAGE,
     version='0.1.0',
-    packages=['ifir_ros', 'ifir_ros.core', 'ifir_ros.interface', 'ifir_ros.runtime', 'ifir_ros.nodes', 'ifir_ros.experiment',
-              'sim_bridge'],
+    packages=find_packages(include=['ifir_ros', 'ifir_ros.*', 'sim_bridge']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),

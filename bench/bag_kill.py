@@ -38,7 +38,7 @@ ONE_WRITER = textwrap.dedent('''
 
 ROLLED = textwrap.dedent('''
     import sys, time, numpy as np
-    from ifir_ros.runtime.recording import ProbeRecorder
+    from ifir_ros.runtime.probe_recorder import ProbeRecorder
     rec = ProbeRecorder(sys.argv[1])
     z = np.zeros(7)
     for k in range(int(sys.argv[2])):
@@ -59,7 +59,7 @@ def killed_after_writing(script, bag):
 
 def describe(bag):
     from ifir_ros.core.errors import InputError
-    from ifir_ros.runtime.recording import read_probe_bag
+    from ifir_ros.runtime.probe_recorder import read_probe_bag
     files = sorted(os.listdir(bag)) if os.path.isdir(bag) else []
     sizes = {f: os.path.getsize(os.path.join(bag, f)) for f in files}
     try:

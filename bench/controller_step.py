@@ -13,9 +13,9 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import numpy as np  # noqa: E402
 
-from ifir_ros.core.ifir import IFIRController  # noqa: E402
-from ifir_ros.core.kinematics import HOME, jacobian  # noqa: E402
-from ifir_ros.core.pid import PIDController  # noqa: E402
+from ifir_ros.core.controllers.ifir import IFIRController  # noqa: E402
+from ifir_ros.core.robot.kinematics import HOME, jacobian  # noqa: E402
+from ifir_ros.core.controllers.pid import PIDController  # noqa: E402
 
 N_STEPS = 20000
 

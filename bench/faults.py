@@ -213,7 +213,7 @@ class Bench:
         self.graph.spin_until(lambda: len(self.rec.commands) > n + 50, 60)
 
     def probe(self):
-        from ifir_ros.interface.probe_file import load_probe_data
+        from ifir_ros.formats.probe_file import load_probe_data
         self.graph.stop('controller')
         # The controller's stop aborts the robot (communication loss): recover before probing.
         self.graph.spin_until(lambda: self.errors and self.errors[-1][1], 5)

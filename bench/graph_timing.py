@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ifir_ros.core.controller_spec import ControllerSpec
-from ifir_ros.interface.controller_file import save_controller
-from ifir_ros.interface.params import write_parameter_file
-from ifir_ros.runtime.scheduling import steal_seconds  # noqa: F401 (faults.py, soak.py use it from here)
+from ifir_ros.core.controllers.spec import ControllerSpec
+from ifir_ros.formats.controller_file import save_controller
+from ifir_ros.params.schema import write_parameter_file
+from ifir_ros.runtime.os_priority import steal_seconds  # noqa: F401 (faults.py, soak.py use it from here)
 from ifir_ros.supervisor import Supervisor, fresh_domain_id, graph_env
 
 STOP_GRACE = 10.0   # [s] a node's clean shutdown (its last log line is read) before SIGKILL

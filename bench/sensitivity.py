@@ -29,7 +29,7 @@ import yaml  # noqa: E402
 
 from ifir_ros.core.errors import IfirError  # noqa: E402
 from ifir_ros.experiment.run import load_setup, run_experiment, summary_rows  # noqa: E402
-from ifir_ros.interface.plant_file import default_plant_path  # noqa: E402
+from ifir_ros.formats.plant_file import default_plant_path  # noqa: E402
 
 JOINT = 6   # the per-joint lists are varied at joint 7 (0-based index 6)
 

@@ -101,8 +101,8 @@ class Driver:
 
 def _swap_texts(tmp):
     """The two controller files the soak swaps between (YAML text of controller/update)."""
-    from ifir_ros.core.controller_spec import ControllerSpec
-    from ifir_ros.interface.controller_file import save_controller
+    from ifir_ros.core.controllers.spec import ControllerSpec
+    from ifir_ros.formats.controller_file import save_controller
     H = np.array([[[0.5]]] + [[[1e-6]]] * 1999)
     save_controller(tmp / 'big.yaml', ControllerSpec(
         kind='ifir', ts=0.005, nc=1, order=2000, H=H, Gamma=np.array([[5.0]]),
@@ -122,7 +122,7 @@ def _with_probe(params, tmp, priority):
 def probe_roll(drv, graph, tmp):
     """Recover the robot, run a 5 s realtime probe; (aborts, samples, samples lost)."""
     from std_srvs.srv import Trigger
-    from ifir_ros.interface.probe_file import load_probe_data
+    from ifir_ros.formats.probe_file import load_probe_data
     lis = drv.lis
     client = lis.node.create_client(Trigger, 'bridge/recover')
     client.wait_for_service(timeout_sec=10)

@@ -22,9 +22,10 @@ import numpy as np                                          # noqa: E402
 import scipy.signal as sig                                  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
-from ifir_ros.core import gram as gram_mod, vrft            # noqa: E402
-from ifir_ros.core.reference import ReferenceModel          # noqa: E402
-from ifir_ros.core.synthesis import SynthesisOptions, synthesize_ifir   # noqa: E402
+from ifir_ros.core.vrft import gram as gram_mod
+from ifir_ros.core.vrft import virtual_error as vrft
+from ifir_ros.core.vrft.reference_model import ReferenceModel          # noqa: E402
+from ifir_ros.core.synthesis.passive_ifir import SynthesisOptions, synthesize_ifir   # noqa: E402
 
 FS = 1000.0
 TS = 0.005
@@ -206,7 +207,7 @@ def main():
 def simulated_cartesian(compare_exchange):
     """The Cartesian experiments' training: 60 s of probing the simulated FR3 (the MuJoCo model with
     the libfranka pipeline), then each experiment's trainer section (m = 200, eps = 1 N s/m, M = 400)."""
-    from ifir_ros.core.training import train
+    from ifir_ros.core.training.pipeline import train
     from ifir_ros.experiment.run import load_setup, probe
     import tempfile
     setups = [load_setup(name) for name in ('cartesian_mimo_mr1', 'cartesian_mimo_mr2')]

@@ -10,7 +10,7 @@ import time
 
 import yaml
 
-from .core.errors import IfirError, InputError
+from ifir_ros.core.errors import IfirError, InputError
 
 
 def build_parser():
@@ -42,12 +42,12 @@ def parse_overrides(items):
 
 
 def run_one(name, out_dir, use_ros, say, cache=None, overrides=()):
-    from .experiment.report import write_report
-    from .experiment.run import load_setup, run_experiment
+    from ifir_ros.experiment.report import write_report
+    from ifir_ros.experiment.run import load_setup, run_experiment
     setup = load_setup(name, overrides)
     say(f'== {setup.name}: {setup.exp["title"]}')
     if use_ros:
-        from .experiment.ros_runner import run_experiment_ros
+        from ifir_ros.experiment.ros_runner import run_experiment_ros
         outcome = run_experiment_ros(setup, out_dir, say=say, cache=cache)
     else:
         outcome = run_experiment(setup, out_dir, say=say, cache=cache)
@@ -57,14 +57,14 @@ def run_one(name, out_dir, use_ros, say, cache=None, overrides=()):
 
 
 def main(argv=None):
-    from .experiment.progress import make_say
+    from ifir_ros.experiment.progress import make_say
     args = build_parser().parse_args(argv)
     say = make_say('ifir_experiment', quiet=args.quiet)
     try:
         overrides = parse_overrides(args.set)
         if args.experiment == 'all':
-            from .experiment.config import experiment_names
-            from .experiment.summary import write_summary
+            from ifir_ros.experiment.config import experiment_names
+            from ifir_ros.experiment.summary import write_summary
             out = args.out or 'results'
             cache, results, t0 = {}, [], time.perf_counter()
             names = experiment_names()

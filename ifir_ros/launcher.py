@@ -20,7 +20,7 @@ import time
 from ifir_ros.core.errors import InputError
 import yaml
 
-from ifir_ros.interface.params import ROS_BUILTIN, load_parameter_file, node_section
+from ifir_ros.params.schema import ROS_BUILTIN, load_parameter_file, node_section
 from ifir_ros.supervisor import NODES, Supervisor, graph_env, node_command
 
 __all__ = ['NODES', 'graph_env', 'node_command', 'nodes_in_file', 'parse_overrides',
@@ -75,7 +75,7 @@ def override_args(path, nodes, overrides):
         Naming ``NODE.NAME``: a node that is not in the graph, a name the schema does not know, or
         a value it refuses.
     """
-    from ifir_ros.interface.schemas import NODE_SCHEMAS as schemas
+    from ifir_ros.params.nodes import NODE_SCHEMAS as schemas
     doc = load_parameter_file(path, field='experiment') if overrides else {}
     args = {}
     for node, values in overrides.items():

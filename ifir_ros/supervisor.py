@@ -16,7 +16,7 @@ import sys
 import time
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.runtime.scheduling import leave_realtime
+from ifir_ros.runtime.os_priority import leave_realtime
 
 __all__ = ['NODES', 'STOP_GRACE', 'graph_env', 'fresh_domain_id', 'node_command', 'Supervisor']
 

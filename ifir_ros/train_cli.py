@@ -8,18 +8,18 @@ import argparse
 import os
 import sys
 
-from .core.errors import IfirError, InputError
-from ifir_ros.interface.probe_file import load_probe_data
-from ifir_ros.interface.schemas import load_trainer_config
-from ifir_ros.core.training import train
-from ifir_ros.core.training_limits import check_record, check_training_inputs
-from ifir_ros.interface.outputs import check_out_dir, write_outputs
+from ifir_ros.core.errors import IfirError, InputError
+from ifir_ros.formats.probe_file import load_probe_data
+from ifir_ros.params.nodes import load_trainer_config
+from ifir_ros.core.training.pipeline import train
+from ifir_ros.core.training.limits import check_record, check_training_inputs
+from ifir_ros.formats.output_set import check_out_dir, write_outputs
 
 
 def load_data(path):
     """A probe ``.npz`` or a rosbag2 directory written by the probe node."""
     if os.path.isdir(path):
-        from .runtime.recording import read_probe_bag
+        from ifir_ros.runtime.probe_recorder import read_probe_bag
         return read_probe_bag(path)
     if not os.path.exists(path):
         raise InputError('data', f'{path} does not exist')

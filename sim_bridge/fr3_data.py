@@ -4,9 +4,9 @@ Everything is in SI units; joint-indexed arrays have shape (7,) and follow fr3_j
 """
 import numpy as np
 
-from ifir_ros.core import kinematics as kin
+from ifir_ros.core.robot import kinematics as kin
 
-# Kinematics and limits have one home, the controllers' model in ifir_ros.core.kinematics.
+# Kinematics and limits have one home, the controllers' model in ifir_ros.core.robot.kinematics.
 JOINT_NAMES = kin.JOINT_NAMES
 # Modified (Craig) DH rows (a, d, alpha) for joints 1..7, then the flange offset.
 DH = np.column_stack((kin.DH_A[:7], kin.DH_D[:7], kin.DH_ALPHA[:7]))

@@ -7,7 +7,7 @@ import copy
 
 import numpy as np
 
-from .pipeline import lowpass_gain
+from sim_bridge.pipeline import lowpass_gain
 
 BLOCK = 256
 

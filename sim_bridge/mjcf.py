@@ -13,9 +13,9 @@ import numpy as np
 
 from ifir_ros.core.errors import InputError
 
-from . import fr3_data as fr3
-from .params import JointParams, LoadParams
-from .strip import StripParams
+from sim_bridge import fr3_data as fr3
+from sim_bridge.params import JointParams, LoadParams
+from sim_bridge.strip import StripParams
 
 _INTEGRATORS = ('discrete', 'implicitfast', 'implicit', 'Euler', 'RK4')
 

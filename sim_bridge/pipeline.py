@@ -10,10 +10,10 @@ import numpy as np
 
 from ifir_ros.core.errors import InputError
 
-from . import fr3_data as fr3
+from sim_bridge import fr3_data as fr3
 
 try:
-    from . import _tick
+    from sim_bridge import _tick
 except ImportError:      # a source tree without the extension built: the reference runs
     _tick = None
 

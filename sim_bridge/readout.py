@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 try:
-    from . import _tick
+    from sim_bridge import _tick
 except ImportError:      # a source tree without the extension built: the reference runs
     _tick = None
 

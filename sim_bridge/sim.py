@@ -18,17 +18,15 @@ import numpy as np
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.validation import fixed_vector
 
-from . import fr3_data as fr3
-from .flange import FlangeKinematics
-from .mjcf import ModelOptions, fr3_mjcf
-from .params import AbortParams, JointParams, LoadParams, NoiseParams, PipelineParams
-from .measurement import JointSensor
-from .pipeline import TorquePipeline
-from .readout import (BEYOND, DIVERGED, DQ, DQ_TRUE, NEED_NOISE, Q, Q_TRUE, TAU, TAU_CMD, TAU_J,
-                      make_readout)
-from .state import (COMM_ABORT, DISCONTINUITY_ABORT, POSITION_ABORT, VELOCITY_ABORT, SimState,
-                    SimulationError, named_poses)
-from .strip import StripParams
+from sim_bridge import fr3_data as fr3
+from sim_bridge.flange import FlangeKinematics
+from sim_bridge.mjcf import ModelOptions, fr3_mjcf
+from sim_bridge.params import AbortParams, JointParams, LoadParams, NoiseParams, PipelineParams
+from sim_bridge.measurement import JointSensor
+from sim_bridge.pipeline import TorquePipeline
+from sim_bridge.readout import BEYOND, DIVERGED, DQ, DQ_TRUE, NEED_NOISE, Q, Q_TRUE, TAU, TAU_CMD, TAU_J, make_readout
+from sim_bridge.state import COMM_ABORT, DISCONTINUITY_ABORT, POSITION_ABORT, VELOCITY_ABORT, SimState, SimulationError, named_poses
+from sim_bridge.strip import StripParams
 
 DT = 1e-3
 # Armature that makes a frozen joint immobile within the step itself, so the strip sees a clamp and

@@ -3,7 +3,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import fr3_data as fr3
+from sim_bridge import fr3_data as fr3
 
 VELOCITY_ABORT = 'joint_velocity_violation'
 POSITION_ABORT = 'joint_position_violation'

@@ -9,7 +9,7 @@ meshes and no payload (the strip is a MuJoCo hinge chain with no URDF counterpar
 """
 import numpy as np
 
-from . import fr3_data as fr3
+from sim_bridge import fr3_data as fr3
 
 __all__ = ['fr3_urdf', 'BASE_FRAME', 'FLANGE_FRAME']
 

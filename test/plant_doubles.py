@@ -3,7 +3,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ifir_ros.core.controller_spec import ControllerSpec
+from ifir_ros.core.controllers.spec import ControllerSpec
 
 # Joint 7 as felt through the torque interface (fr3.md): armature-dominated inertia, viscous damping.
 INERTIA = np.array([0.195, 0.195, 0.195, 0.195, 0.074, 0.074, 0.074])

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import rclpy
 
-from ifir_ros.core.controller_spec import ControllerSpec
-from ifir_ros.interface.controller_file import save_controller
-from ifir_ros.interface.params import write_parameter_file as write_params
+from ifir_ros.core.controllers.spec import ControllerSpec
+from ifir_ros.formats.controller_file import save_controller
+from ifir_ros.params.schema import write_parameter_file as write_params
 from ifir_ros.supervisor import Supervisor, fresh_domain_id, graph_env
 
 __all__ = ['Graph', 'Recorder', 'LockstepDriver', 'ifir_spec', 'save_controller', 'write_params',

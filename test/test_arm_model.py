@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from ifir_ros.core import kinematics, prediction
-from ifir_ros.core.arm_model import ArmModel, identify_arm, simulate_cartesian_loop, step_arm
-from ifir_ros.core.controller_spec import ControllerSpec
+from ifir_ros.core.robot import kinematics
+from ifir_ros.core.prediction import channel as prediction
+from ifir_ros.core.prediction.arm_model import ArmModel, identify_arm, simulate_cartesian_loop, step_arm
+from ifir_ros.core.controllers.spec import ControllerSpec
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.pose_task import TaskGains
+from ifir_ros.core.robot.pose_task import TaskGains
 from ifir_ros.core.probe_data import ProbeData
-from ifir_ros.interface.schemas import controller_config
+from ifir_ros.params.nodes import controller_config
 
 TS = 0.001
 Q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, np.pi / 4])
@@ -147,7 +148,7 @@ def _ifir(seed=0):
 def test_a_frictionless_arm_without_pose_task_is_its_flange_mass(spec):
     """With no damping, friction or pose task, from rest, dq stays in the range of M^-1 J_v^T and the
     flange is the rigid mass Lambda = (J_v M^-1 J_v^T)^-1: the channel model of that mass (exact
-    under the hold, core/prediction.py) with the same delay must give the same loop."""
+    under the hold, core/prediction/channel.py) with the same delay must give the same loop."""
     M = _coupled_mass(7)
     model = ArmModel(M=M, damping=np.zeros(7), friction=np.zeros(7), delay=2, ts=TS)
     Jv = kinematics.jacobian(Q0)[:3]
@@ -188,7 +189,7 @@ def test_the_simulated_fr3s_cartesian_probe_gives_mujocos_mass_matrix():
     joints the probe moves."""
     import mujoco
     from ifir_ros.experiment.run import load_setup, make_sim
-    from ifir_ros.interface.schemas import probe_config
+    from ifir_ros.params.nodes import probe_config
     from ifir_ros.runtime.lockstep import run_probe
     from ifir_ros.runtime.probe import ProbeRuntime
     setup = load_setup('cartesian_mimo_mr1', [('probe', 'duration', 30.0)])
@@ -211,7 +212,7 @@ def test_the_experiment_predicts_a_cartesian_record_on_its_arm_model():
     has its joint record, the channel models when it has not."""
     from sim_bridge.state import named_poses
     from ifir_ros.experiment.run import load_setup, predict, profile_tests
-    from ifir_ros.core.metrics import nrmse
+    from ifir_ros.core.signals.metrics import nrmse
     setup = load_setup('cartesian_mimo_offset')
     M = _coupled_mass()
     truth = ArmModel(M=M, damping=np.full(7, 0.5), friction=np.full(7, 0.3), delay=2, ts=TS)

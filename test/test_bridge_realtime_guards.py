@@ -12,7 +12,7 @@ from std_msgs.msg import Float64MultiArray, String  # noqa: E402
 
 from ros_support import Graph, Recorder, write_params  # noqa: E402
 from ifir_ros.experiment.config import find_experiment  # noqa: E402
-from ifir_ros.interface.params import load_parameter_file, node_section  # noqa: E402
+from ifir_ros.params.schema import load_parameter_file, node_section  # noqa: E402
 from ifir_ros.nodes.common import COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS  # noqa: E402
 from sim_bridge.state import named_poses  # noqa: E402
 

@@ -7,7 +7,7 @@ import pytest
 pytest.importorskip('ament_index_python')
 
 from ifir_ros.experiment.config import find_experiment  # noqa: E402
-from ifir_ros.interface.share import config_dirs  # noqa: E402
+from ifir_ros.formats.share import config_dirs  # noqa: E402
 
 SOURCE = os.path.normpath(os.path.join(os.path.dirname(__file__), '..', 'config'))
 

@@ -4,8 +4,8 @@ import os
 
 import pytest
 
-from ifir_ros.interface.params import load_parameter_file, node_section, ROS_BUILTIN
-from ifir_ros.interface.schemas import (BRIDGE_SCHEMA, CONTROLLER_SCHEMA, PROBE_SCHEMA, controller_config,
+from ifir_ros.params.schema import load_parameter_file, node_section, ROS_BUILTIN
+from ifir_ros.params.nodes import (BRIDGE_SCHEMA, CONTROLLER_SCHEMA, PROBE_SCHEMA, controller_config,
                                         probe_config, sim_kwargs, trainer_config)
 
 CONFIGS = sorted(glob.glob(os.path.join(os.path.dirname(__file__), '..', 'config', '*.yaml')))

@@ -22,10 +22,10 @@ from std_msgs.msg import String  # noqa: E402
 from ros_support import ifir_spec, save_controller, write_params  # noqa: E402
 from test_realtime_safety import (BRIDGE, LENIENT, LOAD_COMMAND_GAP_BOUND, Session,  # noqa: E402
                                   _no_traceback)
-from ifir_ros.interface.controller_file import MAX_UPDATE_BYTES  # noqa: E402
+from ifir_ros.formats.controller_file import MAX_UPDATE_BYTES  # noqa: E402
 from ifir_ros.nodes.common import LATCHED_QOS  # noqa: E402
 from ifir_ros.runtime.loader import ControllerLoader  # noqa: E402
-from ifir_ros.runtime.scheduling import steal_seconds  # noqa: E402
+from ifir_ros.runtime.os_priority import steal_seconds  # noqa: E402
 from ifir_ros.supervisor import fresh_domain_id, graph_env, node_command  # noqa: E402
 
 COMMAND_TIMEOUT = 0.02   # [s] the bridge's default command_timeout

@@ -1,10 +1,10 @@
-"""The excited band of a record's input from its spectrum (core/excited_band.py), against closed forms."""
+"""The excited band of a record's input from its spectrum (core/signals/excited_band.py), against closed forms."""
 import numpy as np
 import pytest
 from scipy import signal
 
-from ifir_ros.core import excited_band
-from ifir_ros.core.excited_band import input_band, record_band
+from ifir_ros.core.signals import excited_band
+from ifir_ros.core.signals.excited_band import input_band, record_band
 from ifir_ros.core.probe_data import ProbeData
 
 TS = 0.001

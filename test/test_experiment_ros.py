@@ -8,7 +8,7 @@ import yaml
 
 pytest.importorskip('rclpy')
 
-from ifir_ros.core.controller_spec import ControllerSpec  # noqa: E402
+from ifir_ros.core.controllers.spec import ControllerSpec  # noqa: E402
 from ifir_ros.experiment.config import find_experiment  # noqa: E402
 from ifir_ros.experiment import ros_runner  # noqa: E402
 from ifir_ros.experiment.ros_runner import (abort_tick, evaluate_ros, graph_sections,  # noqa: E402

@@ -166,7 +166,7 @@ def test_the_prediction_plant_is_fitted_once_per_record(tmp_path, monkeypatch):
     """Training's eps rule and the report's prediction share one plant model per probe record, and
     an experiment reusing a cached training refits nothing; the prediction is the one a fresh fit
     gives."""
-    from ifir_ros.core import prediction
+    from ifir_ros.core.prediction import channel as prediction
     from ifir_ros.experiment.run import load_setup, predict, prepare_controllers
     setup = load_setup(str(shortened('joint_nominal', tmp_path, probe={'duration': 20.0},
                                      trainer={'order': 40})))

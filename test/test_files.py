@@ -6,12 +6,12 @@ import pytest
 import yaml
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.controller_spec import ControllerSpec, make_controller
+from ifir_ros.core.controllers.spec import ControllerSpec, make_controller
 from ifir_ros.core.probe_data import ProbeData
-from ifir_ros.interface.controller_file import controller_from_file, load_controller, save_controller
-from ifir_ros.interface.probe_file import load_probe_data, save_probe_data
-from ifir_ros.core.ifir import IFIRController, ifir_filter
-from ifir_ros.core.pid import PIDController
+from ifir_ros.formats.controller_file import controller_from_file, load_controller, save_controller
+from ifir_ros.formats.probe_file import load_probe_data, save_probe_data
+from ifir_ros.core.controllers.ifir import IFIRController, ifir_filter
+from ifir_ros.core.controllers.pid import PIDController
 
 
 def _probe(n=100, nc=2, seed=0):
@@ -265,7 +265,7 @@ def _returns_within(seconds, fn, *args):
 
 @pytest.mark.parametrize('kind', ['fifo', 'dev_zero', 'directory'])
 def test_controller_reader_refuses_non_regular_files_at_once(tmp_path, kind):
-    from ifir_ros.interface.controller_file import check_controller_path
+    from ifir_ros.formats.controller_file import check_controller_path
     path = {'fifo': tmp_path / 'c.yaml', 'dev_zero': '/dev/zero', 'directory': tmp_path}[kind]
     if kind == 'fifo':
         os.mkfifo(path)
@@ -284,7 +284,7 @@ def test_controller_reader_refuses_non_regular_files_at_once(tmp_path, kind):
 
 
 def test_controller_reader_bounds_what_it_reads(tmp_path, monkeypatch):
-    from ifir_ros.interface import controller_file
+    from ifir_ros.formats import controller_file
     p = tmp_path / 'c.yaml'
     p.write_text(yaml.safe_dump(_doc()))
     size = p.stat().st_size
@@ -308,7 +308,7 @@ def test_controller_reader_bounds_what_it_reads(tmp_path, monkeypatch):
 def test_update_message_decoding_matches_rclpy_and_is_bounded(monkeypatch):
     serialization = pytest.importorskip('rclpy.serialization')
     from std_msgs.msg import String
-    from ifir_ros.interface import controller_file
+    from ifir_ros.formats import controller_file
     text = yaml.safe_dump(_doc())
     for t in (text, '', 'ä€𝄞 kind: ifir'):   # rclpy's own serializer is the reference
         assert controller_file.update_text(serialization.serialize_message(String(data=t))) == t
@@ -328,8 +328,8 @@ def test_update_message_decoding_matches_rclpy_and_is_bounded(monkeypatch):
 def test_update_size_bound_is_above_the_largest_trainable_controller(tmp_path):
     """The bound against the largest file the trainer can write: the most taps x channels its Gram
     memory limit allows, here 7 joints, written with full-precision taps."""
-    from ifir_ros.core.training_limits import MAX_GRAM_BYTES, gram_bytes
-    from ifir_ros.interface.controller_file import MAX_UPDATE_BYTES
+    from ifir_ros.core.training.limits import MAX_GRAM_BYTES, gram_bytes
+    from ifir_ros.formats.controller_file import MAX_UPDATE_BYTES
     nc = 7
     order = max(m for m in range(1, 3000) if gram_bytes(m, nc) <= MAX_GRAM_BYTES)
     rng = np.random.default_rng(1)

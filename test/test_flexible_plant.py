@@ -42,14 +42,15 @@ import numpy as np
 import pytest
 from scipy import optimize, signal
 
-from ifir_ros.core import kinematics, signals
-from ifir_ros.core.controller_spec import make_controller
-from ifir_ros.core.metrics import nrmse
+from ifir_ros.core.robot import kinematics
+from ifir_ros.core.signals import profiles as signals
+from ifir_ros.core.controllers.spec import make_controller
+from ifir_ros.core.signals.metrics import nrmse
 from ifir_ros.core.probe_data import ProbeData
-from ifir_ros.core.reference import ReferenceModel
-from ifir_ros.core.training import train
-from ifir_ros.core.verify import verify_controller
-from ifir_ros.interface.schemas import trainer_config
+from ifir_ros.core.vrft.reference_model import ReferenceModel
+from ifir_ros.core.training.pipeline import train
+from ifir_ros.core.passivity.controller_certificate import verify_controller
+from ifir_ros.params.nodes import trainer_config
 from ifir_ros.runtime.controller import ControllerConfig, VelocityControllerRuntime
 from ifir_ros.runtime.lockstep import SIM_DT, run_closed_loop
 from ifir_ros.runtime.probe import ProbeConfig, ProbeRuntime

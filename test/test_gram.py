@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.gram import cross_gram_matrix, dense_gram, ifir_gram, regressor_rows
+from ifir_ros.core.vrft.gram import cross_gram_matrix, dense_gram, ifir_gram, regressor_rows
 
 
 def _data(n, nc, seed):

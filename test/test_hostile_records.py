@@ -19,12 +19,12 @@ import yaml
 
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.probe_data import ProbeData
-from ifir_ros.core.reference import FAST_POLE_FACTOR, ReferenceModel, _transient_length
-from ifir_ros.core.training_limits import check_record
-from ifir_ros.interface.params import check_sections, load_parameter_file
-from ifir_ros.interface.probe_file import load_probe_data, save_probe_data
-from ifir_ros.interface.schemas import FILE_SECTIONS, load_trainer_config
-from ifir_ros.runtime.recording import ProbeRecorder, read_probe_bag
+from ifir_ros.core.vrft.reference_model import FAST_POLE_FACTOR, ReferenceModel, _transient_length
+from ifir_ros.core.training.limits import check_record
+from ifir_ros.params.schema import check_sections, load_parameter_file
+from ifir_ros.formats.probe_file import load_probe_data, save_probe_data
+from ifir_ros.params.nodes import FILE_SECTIONS, load_trainer_config
+from ifir_ros.runtime.probe_recorder import ProbeRecorder, read_probe_bag
 from ifir_ros.train_cli import main as train_main
 from test_training import plant_data
 

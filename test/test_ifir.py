@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.ifir import IFIRController, ifir_filter
+from ifir_ros.core.controllers.ifir import IFIRController, ifir_filter
 
 TS = 0.005
 

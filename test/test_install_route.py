@@ -155,7 +155,7 @@ def test_launch_file_names_only_what_the_package_ships(path):
 
 @pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
 def test_every_node_has_a_section_in_the_default_parameter_file(path):
-    from ifir_ros.interface.params import load_parameter_file
+    from ifir_ros.params.schema import load_parameter_file
     launch = read_launch(path)
     doc = load_parameter_file(REPO / default_params_file(launch))
     sections = {str(k).strip('/').split('/')[-1] for k in doc}
@@ -285,8 +285,8 @@ def test_effort_controller_config_matches_the_controller_node(controller_node_in
 
 def test_fr3_parameter_file_is_valid_for_rcl_and_the_controller_schema():
     from rclpy.parameter import parameter_dict_from_yaml_file, parameter_value_to_python
-    from ifir_ros.interface.params import ROS_BUILTIN, load_parameter_file, node_section
-    from ifir_ros.interface.schemas import CONTROLLER_SCHEMA
+    from ifir_ros.params.schema import ROS_BUILTIN, load_parameter_file, node_section
+    from ifir_ros.params.nodes import CONTROLLER_SCHEMA
     values = CONTROLLER_SCHEMA.validate(node_section(load_parameter_file(FR3_YAML), 'controller'),
                                         allow_unknown=ROS_BUILTIN)
     assert values['time_mode'] == 'realtime' and not values['allow_non_passive']

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from ifir_ros.core import kinematics as kin
+from ifir_ros.core.robot import kinematics as kin
 from ifir_ros.core.errors import InputError
 
 Q_CHECK = np.array([0, -np.pi / 4, 0, -3 * np.pi / 4, 0, np.pi / 2, np.pi / 4])

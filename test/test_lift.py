@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from ifir_ros.core.lift import bump_values, fejer_bumps, lift_weights
-from ifir_ros.core.hermitian import fir_hermitian
+from ifir_ros.core.synthesis.lift import bump_values, fejer_bumps, lift_weights
+from ifir_ros.core.passivity.hermitian import fir_hermitian
 
 
 def test_fejer_bump_equals_the_closed_form_kernel_pair_and_is_nonnegative():

@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from ifir_ros.core.lmi_ipm import solve_lmi_qp
-from ifir_ros.core.lmi_map import Theorem1Map
-from ifir_ros.core.hermitian import direct_hermitian
-from ifir_ros.core.synthesis import unpack_theta
+from ifir_ros.core.synthesis.lmi_solver import solve_lmi_qp
+from ifir_ros.core.synthesis.lmi_map import Theorem1Map
+from ifir_ros.core.passivity.hermitian import direct_hermitian
+from ifir_ros.core.synthesis.passive_ifir import unpack_theta
 
 
 def _random_hermitian_pd(rng, nb, nc):
@@ -114,7 +114,7 @@ def test_normal_equations_retry_on_a_rebuilt_matrix():
     """A failed Cholesky overwrites part of K; the jittered retry must factor the original K.
     K = [[4, 2], [2, 1 - 1e-9]] has a pivot below 0 after the first jitter: the solve returned
     must be that of K + jitter I, with the original entries."""
-    from ifir_ros.core.lmi_ipm import _Kkt
+    from ifir_ros.core.synthesis.lmi_solver import _Kkt
     K0 = np.array([[4.0, 2.0], [2.0, 1.0 - 1e-9]])
     kkt = _Kkt(K0.copy, np.zeros((0, 2)))
     assert kkt.jitter > 1e-13 * np.trace(K0) / 2           # the first attempt did fail

@@ -1,15 +1,15 @@
-"""Theorem 1's margin as a matrix, F >= E, by the congruence of core/margin.py."""
+"""Theorem 1's margin as a matrix, F >= E, by the congruence of core/synthesis/margin.py."""
 import numpy as np
 import pytest
 
-from ifir_ros.core import margin
+from ifir_ros.core.synthesis import margin
 from ifir_ros.core.errors import InputError, SynthesisError
-from ifir_ros.core.passivity import certify
+from ifir_ros.core.passivity.certificate import certify
 from ifir_ros.core.probe_data import ProbeData
-from ifir_ros.core.synthesis import SynthesisOptions, synthesize_ifir
-from ifir_ros.core.synthesis_types import pack_theta
-from ifir_ros.core.training import train
-from ifir_ros.core.verify import verify_controller
+from ifir_ros.core.synthesis.passive_ifir import SynthesisOptions, synthesize_ifir
+from ifir_ros.core.synthesis.types import pack_theta
+from ifir_ros.core.training.pipeline import train
+from ifir_ros.core.passivity.controller_certificate import verify_controller
 from ifir_ros.experiment.report import margin_line
 
 from test_synthesis import mimo_gram

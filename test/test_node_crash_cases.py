@@ -15,7 +15,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from ros_support import Graph, write_params  # noqa: E402
 from ifir_ros.core.probe_data import ProbeData  # noqa: E402
-from ifir_ros.interface.probe_file import save_probe_data  # noqa: E402
+from ifir_ros.formats.probe_file import save_probe_data  # noqa: E402
 from ifir_ros.supervisor import fresh_domain_id, graph_env, node_command  # noqa: E402
 from test_training import plant_data  # noqa: E402
 

@@ -3,8 +3,8 @@ import pytest
 import yaml
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.interface.params import node_section
-from ifir_ros.interface.schemas import load_trainer_config, trainer_config
+from ifir_ros.params.schema import node_section
+from ifir_ros.params.nodes import load_trainer_config, trainer_config
 
 
 def test_defaults_and_nested_and_dotted_forms_agree():

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.hermitian import (direct_hermitian, fir_hermitian, lam_min_3x3, local_minima,
+from ifir_ros.core.passivity.hermitian import (direct_hermitian, fir_hermitian, lam_min_3x3, local_minima,
                                      min_eig_grid)
-from ifir_ros.core.passivity import certify, certify_detail, fir_lipschitz_bound
+from ifir_ros.core.passivity.certificate import certify, certify_detail, fir_lipschitz_bound
 
 
 def brute_F(H, theta):

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.pid import PIDController, pid_filter
+from ifir_ros.core.controllers.pid import PIDController, pid_filter
 
 TS = 0.01
 

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.pid import pid_filter
-from ifir_ros.core.pid_vrft import pid_regressors, synthesize_pid
+from ifir_ros.core.controllers.pid import pid_filter
+from ifir_ros.core.synthesis.passive_pid import pid_regressors, synthesize_pid
 
 TS = 0.005
 
@@ -126,9 +126,9 @@ def test_mimo_passive_gains_pass_the_certificate_exactly():
     """Gains that want to be singular come out PSD with a tiny positive floor, so the PID file
     passes verify_controller (an interior point alone leaves ~-1e-8 eigenvalues)."""
     import numpy as np
-    from ifir_ros.core.controller_spec import ControllerSpec
-    from ifir_ros.core.pid_vrft import synthesize_pid
-    from ifir_ros.core.verify import verify_controller
+    from ifir_ros.core.controllers.spec import ControllerSpec
+    from ifir_ros.core.synthesis.passive_pid import synthesize_pid
+    from ifir_ros.core.passivity.controller_certificate import verify_controller
     rng = np.random.default_rng(11)
     e = rng.normal(size=(4000, 3))
     kp_true = np.array([[2.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -1.0]])   # indefinite: binds

@@ -10,8 +10,8 @@ import pytest
 
 from ifir_ros.core.errors import InputError
 from ifir_ros.experiment_cli import main as experiment_main
-from ifir_ros.interface.plant_file import MAX_BYTES, load_plant_values
-from ifir_ros.interface.schemas import BRIDGE_SCHEMA, plant_values
+from ifir_ros.formats.plant_file import MAX_BYTES, load_plant_values
+from ifir_ros.params.nodes import BRIDGE_SCHEMA, plant_values
 
 ENV = dict(os.environ, OPENBLAS_NUM_THREADS='1', MPLBACKEND='Agg')
 

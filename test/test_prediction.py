@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from ifir_ros.core import prediction
-from ifir_ros.core.controller_spec import ControllerSpec
+from ifir_ros.core.prediction import channel as prediction
+from ifir_ros.core.controllers.spec import ControllerSpec
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.metrics import nrmse
+from ifir_ros.core.signals.metrics import nrmse
 from ifir_ros.core.probe_data import ProbeData
-from ifir_ros.core.reference import ReferenceModel
+from ifir_ros.core.vrft.reference_model import ReferenceModel
 
 TS = 0.005
 # y(t) = 1.6 y(t-1) - 0.68 y(t-2) + 0.05 u(t-1) + 0.02 u(t-2): a damped second-order velocity plant

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from ifir_ros.core import kinematics as kin
+from ifir_ros.core.robot import kinematics as kin
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.excitation import (crest_factor, flat_velocity_weights, harmonic_lines,
+from ifir_ros.core.signals.excitation import (crest_factor, flat_velocity_weights, harmonic_lines,
                                       schroeder_phases)
 from ifir_ros.runtime.lockstep import run_probe
 from ifir_ros.runtime.probe import TS_PROBE, ProbeConfig, ProbeRuntime

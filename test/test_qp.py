@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.qp import QP, QPStatus, SOLVERS, solve_qp
+from ifir_ros.core.synthesis.qp import QP, QPStatus, SOLVERS, solve_qp
 
 
 def small_qp(seed=0):

@@ -73,7 +73,7 @@ def pub_lines():
 
 def test_the_marked_block_probes_and_trains_before_it_runs_the_controller():
     from ifir_ros.launcher import _parse, nodes_in_file, override_args, parse_overrides
-    from ifir_ros.interface.params import load_parameter_file, node_section
+    from ifir_ros.params.schema import load_parameter_file, node_section
     commands = marked_commands()
     assert len(commands) >= 2 and all(c[0] == 'ifir_launch' for c in commands)
     graphs = []
@@ -284,11 +284,11 @@ def _line_graph(cwd, argv):
 
 def _probe_and_train(cwd, argv, env, name):
     """The probe-and-train line: Ctrl-C once the controller is written; what it leaves behind."""
-    from ifir_ros.core.verify import verify_controller
-    from ifir_ros.interface.controller_file import load_controller
-    from ifir_ros.interface.params import load_parameter_file, node_section
-    from ifir_ros.interface.probe_file import load_probe_data
-    from ifir_ros.runtime.recording import read_probe_bag
+    from ifir_ros.core.passivity.controller_certificate import verify_controller
+    from ifir_ros.formats.controller_file import load_controller
+    from ifir_ros.params.schema import load_parameter_file, node_section
+    from ifir_ros.formats.probe_file import load_probe_data
+    from ifir_ros.runtime.probe_recorder import read_probe_bag
     _, path, _ = _line_graph(cwd, argv)
     doc = load_parameter_file(path)
     trained = cwd / node_section(doc, 'trainer')['out_dir'] / 'ifir.yaml'
@@ -348,9 +348,9 @@ def _run_controller(cwd, argv, env, name):
     """A controller line with the block's reference publisher beside it: the controller runs the
     file its line names, joint 7 follows the README's reference, Ctrl-C stops it."""
     import ros_support
-    from ifir_ros.core.verify import verify_controller
-    from ifir_ros.interface.controller_file import load_controller
-    from ifir_ros.interface.params import load_parameter_file, node_section
+    from ifir_ros.core.passivity.controller_certificate import verify_controller
+    from ifir_ros.formats.controller_file import load_controller
+    from ifir_ros.params.schema import load_parameter_file, node_section
     _, path, overrides = _line_graph(cwd, argv)
     section = dict(node_section(load_parameter_file(path), 'controller'),
                    **overrides.get('controller', {}))

@@ -29,8 +29,8 @@ from ros_support import (Graph, Recorder, damps_a_recent_state, ifir_spec,  # no
                          save_controller, wait_stopped, write_params)
 from ifir_ros.nodes.common import COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, REFERENCE_QOS  # noqa: E402
 from ifir_ros.runtime.bridge import COMM_LOSS  # noqa: E402
-from ifir_ros.runtime.scheduling import steal_seconds  # noqa: E402
-from ifir_ros.interface.schemas import CONTROLLER_SCHEMA  # noqa: E402
+from ifir_ros.runtime.os_priority import steal_seconds  # noqa: E402
+from ifir_ros.params.nodes import CONTROLLER_SCHEMA  # noqa: E402
 from ifir_ros.supervisor import graph_env, node_command  # noqa: E402
 
 # The suite's machine cannot hold libfranka's 20 ms between two commands for every tick of a long
@@ -444,8 +444,8 @@ def _probe_reports(log):
 
 
 def test_realtime_probe_rolls_never_stall_the_loop(tmp_path):
-    from ifir_ros.interface.probe_file import load_probe_data
-    from ifir_ros.runtime.recording import read_probe_bag
+    from ifir_ros.formats.probe_file import load_probe_data
+    from ifir_ros.runtime.probe_recorder import read_probe_bag
     out = tmp_path / 'probe_out'
     params = write_params(tmp_path / 'p.yaml', {
         'bridge': dict(BRIDGE, **RT), 'probe': dict(RT, duration=5.0, out_dir=str(out))})
@@ -474,7 +474,7 @@ def test_realtime_probe_rolls_never_stall_the_loop(tmp_path):
 
 
 def test_probe_abort_marks_the_record_invalid_and_the_trainer_refuses_it(tmp_path):
-    from ifir_ros.interface.probe_file import load_probe_data
+    from ifir_ros.formats.probe_file import load_probe_data
     out = tmp_path / 'probe_out'
     params = write_params(tmp_path / 'p.yaml', {
         'bridge': dict(BRIDGE, command_timeout=0.2, **RT),
@@ -513,7 +513,7 @@ def test_probe_abort_marks_the_record_invalid_and_the_trainer_refuses_it(tmp_pat
 
 _HELPER_SCHEDULING = """
 import os, sys, threading
-from ifir_ros.runtime.scheduling import normal_scheduling
+from ifir_ros.runtime.os_priority import normal_scheduling
 try:
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
 except PermissionError:

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from ifir_ros.runtime import record_writer as rw
+from ifir_ros.runtime import recorder_process as rw
 
 
 class SignalledRecorder:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.reference import ReferenceModel
+from ifir_ros.core.vrft.reference_model import ReferenceModel
 
 
 TS = 0.005

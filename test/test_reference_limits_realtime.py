@@ -22,8 +22,8 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from ros_support import Graph, Recorder, write_params  # noqa: E402
-from ifir_ros.core.kinematics import DQ_MAX  # noqa: E402
-from ifir_ros.interface.params import load_parameter_file, node_section  # noqa: E402
+from ifir_ros.core.robot.kinematics import DQ_MAX  # noqa: E402
+from ifir_ros.params.schema import load_parameter_file, node_section  # noqa: E402
 from ifir_ros.nodes.common import DIAGNOSTICS_QOS, LATCHED_QOS, REFERENCE_QOS  # noqa: E402
 from ifir_ros.runtime.controller import ControllerConfig  # noqa: E402
 

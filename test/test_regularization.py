@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from ifir_ros.core import regularization as reg
+from ifir_ros.core.vrft import regularization as reg
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.gram import Gram, dense_gram
-from ifir_ros.core.synthesis import pack_theta
+from ifir_ros.core.vrft.gram import Gram, dense_gram
+from ifir_ros.core.synthesis.passive_ifir import pack_theta
 
 
 def dense_dc(m, lam, rho):
@@ -53,7 +53,7 @@ def test_negative_log_likelihood_matches_the_dense_restricted_likelihood():
     e, u, m = _regression(n=400, m=6)
     gram = dense_gram(e, u, m, 0.01)
     gamma, lam, rho = 3.0, 0.8, 0.4
-    from ifir_ros.core.gram import regressor_rows
+    from ifir_ros.core.vrft.gram import regressor_rows
     phi, t = regressor_rows(e, m, 0.01)
     y = u[t]
     # profile sigma^2 out of the restricted likelihood with a flat prior on H_0 and Gamma

@@ -15,14 +15,14 @@ import pytest
 import yaml
 
 from ifir_ros.core.errors import NotPassiveError
-from ifir_ros.core.controller_spec import ControllerSpec
-from ifir_ros.interface.controller_file import load_controller, save_controller
-from ifir_ros.interface.probe_file import load_probe_data
-from ifir_ros.core.kinematics import DQ_MAX
+from ifir_ros.core.controllers.spec import ControllerSpec
+from ifir_ros.formats.controller_file import load_controller, save_controller
+from ifir_ros.formats.probe_file import load_probe_data
+from ifir_ros.core.robot.kinematics import DQ_MAX
 from ifir_ros.runtime.bridge import COMM_LOSS, BridgeCore
 from ifir_ros.runtime.controller import ControllerConfig, VelocityControllerRuntime
 from ifir_ros.runtime.lockstep import run_closed_loop
-from ifir_ros.interface.schemas import CONTROLLER_SCHEMA
+from ifir_ros.params.nodes import CONTROLLER_SCHEMA
 from sim_bridge import Fr3Sim
 
 RATE_LIMIT = 1.0  # [Nm] per 1 ms tick, libfranka's torque rate limit
@@ -277,7 +277,7 @@ def test_bridge_paused_then_controller_killed_and_restarted(tmp_path, ros):
 
 
 def test_probe_killed_mid_record_leaves_readable_bag_and_npz(tmp_path, ros):
-    from ifir_ros.runtime.recording import read_probe_bag
+    from ifir_ros.runtime.probe_recorder import read_probe_bag
     out = tmp_path / 'probe_out'
     params = ros.write_params(tmp_path / 'p.yaml', {
         # What is tested is the kill: a longer command timeout than libfranka's 20 ms and SCHED_FIFO
@@ -321,7 +321,7 @@ def test_probe_killed_mid_record_leaves_readable_bag_and_npz(tmp_path, ros):
 
 def test_trainer_killed_mid_solve_leaves_the_previous_controller_intact(tmp_path):
     from test_training import plant_data
-    from ifir_ros.interface.probe_file import save_probe_data
+    from ifir_ros.formats.probe_file import save_probe_data
     data = tmp_path / 'probe.npz'
     save_probe_data(data, plant_data(seconds=60.0))
     cfg = tmp_path / 'exp.yaml'

@@ -13,17 +13,17 @@ import yaml
 
 from ifir_ros import train_cli
 from ifir_ros.core.errors import InputError, NotPassiveError
-from ifir_ros.core.controller_spec import ControllerSpec
+from ifir_ros.core.controllers.spec import ControllerSpec
 from ifir_ros.core.probe_data import ProbeData
-from ifir_ros.interface.controller_file import load_controller, save_controller
-from ifir_ros.interface.probe_file import load_probe_data, save_probe_data
-from ifir_ros.core.kinematics import JOINT_NAMES
-from ifir_ros.interface.schemas import trainer_config
-from ifir_ros.core.training import train
+from ifir_ros.formats.controller_file import load_controller, save_controller
+from ifir_ros.formats.probe_file import load_probe_data, save_probe_data
+from ifir_ros.core.robot.kinematics import JOINT_NAMES
+from ifir_ros.params.nodes import trainer_config
+from ifir_ros.core.training.pipeline import train
 from ifir_ros.runtime.bridge import BridgeCore
 from ifir_ros.runtime.controller import (ControllerConfig, VelocityControllerRuntime,
                                          joint_state_by_name)
-from ifir_ros.interface.schemas import CONTROLLER_SCHEMA
+from ifir_ros.params.nodes import CONTROLLER_SCHEMA
 from test_training import plant_data
 
 N = 2000
@@ -65,7 +65,7 @@ def _npz_corrupt(tmp):
 def _bag_missing_topic(tmp):
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
-    from ifir_ros.runtime.recording import read_probe_bag
+    from ifir_ros.runtime.probe_recorder import read_probe_bag
     store = get_typestore(Stores.ROS2_JAZZY)
     f64 = 'std_msgs/msg/Float64MultiArray'
     with Writer(tmp / 'bag', version=9, storage_plugin=StoragePlugin.MCAP) as w:
@@ -116,7 +116,7 @@ def _last_segment_short(tmp, config):
 
 
 def _yaml_file(tmp, text):
-    from ifir_ros.interface.schemas import load_trainer_config
+    from ifir_ros.params.nodes import load_trainer_config
     path = tmp / 'exp.yaml'
     path.write_bytes(text if isinstance(text, bytes) else text.encode())
     return load_trainer_config(path)

@@ -9,9 +9,9 @@ from collections import namedtuple
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from ifir_ros.core.controller_spec import ControllerSpec
+from ifir_ros.core.controllers.spec import ControllerSpec
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.kinematics import TAU_MAX
+from ifir_ros.core.robot.kinematics import TAU_MAX
 from ifir_ros.runtime.controller import ControllerConfig, VelocityControllerRuntime
 
 _Cert = namedtuple('_Cert', 'certified min_eig_F bound')

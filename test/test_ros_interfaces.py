@@ -201,7 +201,7 @@ def _config_files():
 
 @pytest.mark.parametrize('path', _config_files())
 def test_rclpy_and_the_cli_reader_agree_on_every_shipped_parameter_file(path):
-    from ifir_ros.interface.params import load_parameter_file, node_section
+    from ifir_ros.params.schema import load_parameter_file, node_section
     from ifir_ros.nodes.common import node_parameters_from_file
     document = load_parameter_file(path)
     # The node sections: rclpy's Python reader re-parses string values as YAML, so a quoted title
@@ -220,7 +220,7 @@ def test_rclpy_and_the_cli_reader_agree_on_every_shipped_parameter_file(path):
 
 
 def test_rclpy_reader_reparses_a_quoted_string_that_ours_keeps(tmp_path):
-    from ifir_ros.interface.params import load_parameter_file, node_section
+    from ifir_ros.params.schema import load_parameter_file, node_section
     from ifir_ros.nodes.common import node_parameters_from_file
     path = tmp_path / 'p.yaml'
     path.write_text('experiment:\n  ros__parameters:\n    title: "a: b"\n')

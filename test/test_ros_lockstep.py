@@ -8,11 +8,11 @@ pytest.importorskip('rclpy')
 from std_msgs.msg import String  # noqa: E402
 
 from ros_support import Graph, LockstepDriver, Recorder, ifir_spec, save_controller, write_params
-from ifir_ros.interface.controller_file import load_controller
+from ifir_ros.formats.controller_file import load_controller
 from ifir_ros.nodes.common import LATCHED_QOS
 from ifir_ros.runtime.controller import VelocityControllerRuntime
 from ifir_ros.runtime.lockstep import run_closed_loop
-from ifir_ros.interface.schemas import (BRIDGE_SCHEMA, CONTROLLER_SCHEMA, controller_config,
+from ifir_ros.params.nodes import (BRIDGE_SCHEMA, CONTROLLER_SCHEMA, controller_config,
                                       sim_kwargs)
 
 TICKS = 1500          # 1.5 s of simulated time
@@ -88,7 +88,7 @@ def test_cartesian_twist_reference_tracks(tmp_path):
     }
     v_ref = np.array([0.04, -0.02, 0.03])
     rec, _ = run_graph(tmp_path, sections, lambda t: v_ref if t >= 0.1 else np.zeros(3), 'twist')
-    from ifir_ros.core.kinematics import jacobian
+    from ifir_ros.core.robot.kinematics import jacobian
     late = [k for k in rec.states if TICKS - 300 <= k <= TICKS]
     v = np.mean([jacobian(rec.states[k][0])[:3] @ rec.states[k][1] for k in late], axis=0)
     assert np.linalg.norm(v - v_ref) < 0.1 * np.linalg.norm(v_ref), v

@@ -76,9 +76,9 @@ def test_uncertified_hot_swap_is_refused_and_the_old_controller_kept(tmp_path):
 def test_demo_parameter_file_is_valid_for_every_node():
     from pathlib import Path
     import yaml
-    from ifir_ros.interface.params import ROS_BUILTIN, node_section
-    from ifir_ros.interface.schemas import TRAINER_SCHEMA
-    from ifir_ros.interface.schemas import BRIDGE_SCHEMA, CONTROLLER_SCHEMA, PROBE_SCHEMA
+    from ifir_ros.params.schema import ROS_BUILTIN, node_section
+    from ifir_ros.params.nodes import TRAINER_SCHEMA
+    from ifir_ros.params.nodes import BRIDGE_SCHEMA, CONTROLLER_SCHEMA, PROBE_SCHEMA
     doc = yaml.safe_load((Path(__file__).parents[1] / 'config' / 'ros_demo.yaml').read_text())
     schemas = {'bridge': BRIDGE_SCHEMA, 'controller': CONTROLLER_SCHEMA, 'probe': PROBE_SCHEMA,
                'trainer': TRAINER_SCHEMA}

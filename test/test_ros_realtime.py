@@ -12,9 +12,9 @@ from geometry_msgs.msg import TwistStamped  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from ros_support import Graph, Recorder, damps_a_recent_state, ifir_spec, save_controller, write_params
-from ifir_ros.core.kinematics import jacobian
+from ifir_ros.core.robot.kinematics import jacobian
 from ifir_ros.nodes.common import DIAGNOSTICS_QOS, REFERENCE_QOS
-from ifir_ros.interface.schemas import CONTROLLER_SCHEMA
+from ifir_ros.params.nodes import CONTROLLER_SCHEMA
 
 # A loaded 2-core machine can stall a process for tens of ms; the test is about the nodes, not
 # the robot's 20 ms watchdog.

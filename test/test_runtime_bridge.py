@@ -79,8 +79,8 @@ def test_bad_settings_named():
 def _calibrated_sim():
     """The experiment's plant (joint_nominal.yaml's bridge section): the heavy plate, whose weight
     pulls fr3_joint6 into its lower limit in 0.74 s when nothing holds the arm."""
-    from ifir_ros.interface.params import load_parameter_file, node_section
-    from ifir_ros.interface.schemas import BRIDGE_SCHEMA, sim_kwargs
+    from ifir_ros.params.schema import load_parameter_file, node_section
+    from ifir_ros.params.nodes import BRIDGE_SCHEMA, sim_kwargs
     from ifir_ros.experiment.config import find_experiment
     from sim_bridge import Fr3Sim
     section = node_section(load_parameter_file(find_experiment('joint_nominal')), 'bridge')

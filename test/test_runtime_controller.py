@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ifir_ros.core import kinematics as kin
+from ifir_ros.core.robot import kinematics as kin
 from ifir_ros.core.errors import InputError, NotPassiveError
 from ifir_ros.runtime.controller import (ControllerConfig, VelocityControllerRuntime,
                                          orientation_error, pose_task_torque)
@@ -241,8 +241,8 @@ def test_twist_rate_limit_ramps_the_vector_keeping_its_direction():
 
 def test_every_experiment_profile_is_inside_its_reference_limit_and_unlimited_in_rate():
     from ifir_ros.experiment import run
-    from ifir_ros.interface.params import ROS_BUILTIN, load_parameter_file, node_section
-    from ifir_ros.interface.schemas import CONTROLLER_SCHEMA, controller_config
+    from ifir_ros.params.schema import ROS_BUILTIN, load_parameter_file, node_section
+    from ifir_ros.params.nodes import CONTROLLER_SCHEMA, controller_config
     configs = Path(__file__).resolve().parents[1] / 'config'
     paths = [p for p in sorted(configs.glob('*.yaml')) if p.name != 'ros_demo.yaml']
     assert len(paths) >= 8

@@ -5,7 +5,7 @@ import pytest
 from ifir_ros.runtime.controller import ControllerConfig, VelocityControllerRuntime
 from ifir_ros.runtime.lockstep import run_closed_loop, run_probe
 from ifir_ros.runtime.probe import ProbeConfig, ProbeRuntime
-from ifir_ros.runtime.recording import ProbeRecorder, read_probe_bag
+from ifir_ros.runtime.probe_recorder import ProbeRecorder, read_probe_bag
 from plant_doubles import DecoupledPlant, pid_spec
 
 Q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.2])
@@ -86,7 +86,7 @@ def test_real_fr3sim_probe_runs_inside_limits():
 
 def test_real_fr3sim_cartesian_control_and_probe():
     sim_mod = pytest.importorskip('sim_bridge')
-    from ifir_ros.core import kinematics as kin
+    from ifir_ros.core.robot import kinematics as kin
     from ifir_ros.runtime.controller import orientation_error
     sim = sim_mod.Fr3Sim(payload='none')
     sim.reset('cartesian_train')

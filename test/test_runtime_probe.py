@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from ifir_ros.core import kinematics as kin
+from ifir_ros.core.robot import kinematics as kin
 from ifir_ros.core.errors import InputError
 from ifir_ros.runtime.lockstep import run_probe
 from ifir_ros.runtime.probe import ProbeConfig, ProbeRuntime, icosahedron_axes

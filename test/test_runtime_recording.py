@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.interface.probe_file import load_probe_data
-from ifir_ros.runtime.recording import ProbeRecorder, read_probe_bag
+from ifir_ros.formats.probe_file import load_probe_data
+from ifir_ros.runtime.probe_recorder import ProbeRecorder, read_probe_bag
 
 N = 2600
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.runtime.scheduler import (SIM_DT, LockstepClock, RealtimeClock, next_boundary,
+from ifir_ros.runtime.clocks import (SIM_DT, LockstepClock, RealtimeClock, next_boundary,
                                         period_ticks)
 
 P = 5

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 from scipy import signal as sps
 
-from ifir_ros.core import signals
+from ifir_ros.core.signals import profiles as signals
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.metrics import bode_points, dft_gain_phase, improvement_pct, nrmse
+from ifir_ros.core.signals.metrics import bode_points, dft_gain_phase, improvement_pct, nrmse
 
 
 def _dense_t(T=200.0, ts=1e-3):

@@ -5,8 +5,8 @@ import numpy as np
 import yaml
 
 from ifir_ros.experiment import calibrate
-from ifir_ros.interface.plant_file import load_plant_values
-from ifir_ros.interface.schemas import BRIDGE_SCHEMA, sim_kwargs
+from ifir_ros.formats.plant_file import load_plant_values
+from ifir_ros.params.nodes import BRIDGE_SCHEMA, sim_kwargs
 
 
 def test_worst_error_is_the_largest_relative_deviation():

@@ -160,7 +160,7 @@ def test_bad_runtime_input(sim_none):
 
 
 def test_bridge_parameters_map_onto_the_simulator_groups():
-    from ifir_ros.interface.schemas import BRIDGE_SCHEMA, sim_kwargs
+    from ifir_ros.params.nodes import BRIDGE_SCHEMA, sim_kwargs
     values = BRIDGE_SCHEMA.validate({})
     kwargs = sim_kwargs(values)
     assert kwargs['strip'] == StripParams() and kwargs['noise'] == NoiseParams()
@@ -176,20 +176,20 @@ def test_bridge_parameters_map_onto_the_simulator_groups():
 def test_parameter_modules_import_without_mujoco():
     import subprocess
     import sys
-    code = ('import sys, ifir_ros.interface.schemas, sim_bridge.params, sim_bridge.strip; '
+    code = ('import sys, ifir_ros.params.nodes, sim_bridge.params, sim_bridge.strip; '
             'assert "mujoco" not in sys.modules, "mujoco imported"')
     subprocess.run([sys.executable, '-c', code], check=True)
 
 
 def test_simulator_reads_the_controllers_kinematics():
-    from ifir_ros.core import kinematics as kin
+    from ifir_ros.core.robot import kinematics as kin
     assert fr3.JOINT_NAMES is kin.JOINT_NAMES
     np.testing.assert_array_equal(fr3.DH, np.column_stack((kin.DH_A, kin.DH_D, kin.DH_ALPHA))[:7])
     assert fr3.FLANGE_D == kin.DH_D[7]
 
 
 def test_plant_choice_ideal_calibrated_custom(tmp_path):
-    from ifir_ros.interface.schemas import BRIDGE_SCHEMA, sim_kwargs
+    from ifir_ros.params.nodes import BRIDGE_SCHEMA, sim_kwargs
     effects = {'delay_ticks': 2, 'torque_bandwidth_hz': 150.0, 'dq_filter_hz': 80.0, 'friction': 'gaz',
                'joint_stiffness': [0.0] * 6 + [4000.0], 'strip_width': 0.05}
     ideal = sim_kwargs(BRIDGE_SCHEMA.validate(dict(effects, plant='ideal')))

@@ -4,11 +4,11 @@ import pytest
 import scipy.signal as sig
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.gram import dense_gram, regressor_rows
-from ifir_ros.core.hermitian import min_eig_grid
-from ifir_ros.core.passivity import certify
-from ifir_ros.core.qp import QP, solve_qp
-from ifir_ros.core.synthesis import SynthesisOptions, synthesize_ifir
+from ifir_ros.core.vrft.gram import dense_gram, regressor_rows
+from ifir_ros.core.passivity.hermitian import min_eig_grid
+from ifir_ros.core.passivity.certificate import certify
+from ifir_ros.core.synthesis.qp import QP, solve_qp
+from ifir_ros.core.synthesis.passive_ifir import SynthesisOptions, synthesize_ifir
 
 TS = 0.005
 
@@ -236,10 +236,10 @@ def test_passive_ifir_tracks_the_reference_better_than_the_vrft_pid():
 
     Measured: m = 120 gives NRMSE 0.033 against the VRFT PID's 0.044 (m = 30: 0.042, m = 10: 0.041).
     """
-    from ifir_ros.core.ifir import IFIRController
-    from ifir_ros.core.metrics import nrmse
-    from ifir_ros.core.pid import PIDController
-    from ifir_ros.core.pid_vrft import synthesize_pid
+    from ifir_ros.core.controllers.ifir import IFIRController
+    from ifir_ros.core.signals.metrics import nrmse
+    from ifir_ros.core.controllers.pid import PIDController
+    from ifir_ros.core.synthesis.passive_pid import synthesize_pid
     g, e, u, plant = vrft_data(m=120)
     ifir = synthesize_ifir(g, SynthesisOptions(eps=1e-3, grid_M=200))
     assert ifir.certificate.certified
@@ -300,7 +300,7 @@ def test_auto_hands_a_large_working_set_to_the_interior_point_method(monkeypatch
     """'auto' starts with the exchange method and, once its rows outgrow the switch threshold,
     continues with the interior-point method; the result is certified and equals the IPM's own
     optimum."""
-    import ifir_ros.core.exchange as exchange
+    import ifir_ros.core.synthesis.exchange as exchange
     monkeypatch.setattr(exchange, '_SWITCH_ROWS', 20)
     g = mimo_gram(nc=3, m=40, n=4000, seed=4)
     opts = dict(eps=1e-3, rho0=2.0, rho=0.95)
@@ -385,9 +385,9 @@ def test_interior_point_keeps_theorem1_samples_off_its_own_grid():
 def test_auto_goes_on_with_the_exchange_method_when_the_interior_point_method_fails(monkeypatch):
     """The hand-over never leaves 'auto' worse off than the exchange method alone: an IPM that
     does not certify (here: forced to fail) hands back, and the exchange method certifies."""
-    import ifir_ros.core.exchange as exchange
-    import ifir_ros.core.ipm_rounds as ipm_rounds
-    from ifir_ros.core.lmi_ipm import IpmResult
+    import ifir_ros.core.synthesis.exchange as exchange
+    import ifir_ros.core.synthesis.interior_point as ipm_rounds
+    from ifir_ros.core.synthesis.lmi_solver import IpmResult
     monkeypatch.setattr(exchange, '_SWITCH_ROWS', 20)
     calls = []
 

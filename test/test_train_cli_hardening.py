@@ -15,13 +15,13 @@ import pytest
 import yaml
 
 from ifir_ros import train_cli
-from ifir_ros.core.controller_spec import ControllerSpec
+from ifir_ros.core.controllers.spec import ControllerSpec
 from ifir_ros.core.probe_data import ProbeData
-from ifir_ros.core.training import TrainingResult
-from ifir_ros.interface import atomic
-from ifir_ros.interface.controller_file import load_controller
-from ifir_ros.interface.outputs import CURRENT_LINK, SETS_DIR, write_outputs
-from ifir_ros.interface.probe_file import save_probe_data
+from ifir_ros.core.training.pipeline import TrainingResult
+from ifir_ros.formats import atomic
+from ifir_ros.formats.controller_file import load_controller
+from ifir_ros.formats.output_set import CURRENT_LINK, SETS_DIR, write_outputs
+from ifir_ros.formats.probe_file import save_probe_data
 from test_reliability_inputs import _LAUGHS
 from test_training import plant_data
 
@@ -143,7 +143,7 @@ _KILLER = """
 import json, os, random, signal, sys, time
 sys.path.insert(0, 'test')
 from test_train_cli_hardening import _result, _runs_seen, SET
-from ifir_ros.interface.outputs import SETS_DIR, write_outputs
+from ifir_ros.formats.output_set import SETS_DIR, write_outputs
 out, trials, seed = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 rng = random.Random(seed)
 from pathlib import Path

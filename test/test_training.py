@@ -10,12 +10,12 @@ import yaml
 
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.probe_data import ProbeData
-from ifir_ros.interface.controller_file import load_controller
-from ifir_ros.interface.probe_file import save_probe_data
-from ifir_ros.interface.schemas import trainer_config
-from ifir_ros.core.training import train
-from ifir_ros.interface.outputs import write_outputs
-from ifir_ros.core.verify import verify_controller
+from ifir_ros.formats.controller_file import load_controller
+from ifir_ros.formats.probe_file import save_probe_data
+from ifir_ros.params.nodes import trainer_config
+from ifir_ros.core.training.pipeline import train
+from ifir_ros.formats.output_set import write_outputs
+from ifir_ros.core.passivity.controller_certificate import verify_controller
 
 PERIOD = 6.28  # s, a whole number of samples at 1 kHz and 200 Hz
 
@@ -172,7 +172,7 @@ def test_pid_fitted_at_200_hz_runs_at_1_khz_with_the_same_gains():
 def test_training_runs_blas_on_one_thread(monkeypatch):
     """Small dense kernels run ~3x faster on one OpenBLAS thread: train() pins it during the solve."""
     from threadpoolctl import threadpool_info
-    import ifir_ros.core.training as training
+    import ifir_ros.core.training.pipeline as training
     seen = []
     real = training.synthesize_ifir
 

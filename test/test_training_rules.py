@@ -2,11 +2,12 @@
 import numpy as np
 import pytest
 
-from ifir_ros.core import prediction, vrft
+from ifir_ros.core.prediction import channel as prediction
+from ifir_ros.core.vrft import virtual_error as vrft
 from ifir_ros.core.probe_data import ProbeData
-from ifir_ros.core.reference import ReferenceModel
-from ifir_ros.core.training import train
-from ifir_ros.core.verify import verify_controller
+from ifir_ros.core.vrft.reference_model import ReferenceModel
+from ifir_ros.core.training.pipeline import train
+from ifir_ros.core.passivity.controller_certificate import verify_controller
 
 from test_training import config, plant_data
 
@@ -99,7 +100,7 @@ def test_eps_rule_predicted_trusts_a_record_without_lines_whose_spectrum_covers_
 
 def test_eps_rule_predicted_falls_back_when_the_spectrum_shows_no_excited_band():
     """A record of the noise floor alone: nothing to judge eps on, so the pid rule, saying why."""
-    from ifir_ros.core.training import _band_below_the_loop
+    from ifir_ros.core.training.pipeline import _band_below_the_loop
     rng = np.random.default_rng(7)
     u = rng.standard_normal((30000, 1))
     noise = ProbeData(u=u, y=0.1 * rng.standard_normal(u.shape), ts=0.001, meta={})

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from ifir_ros.core.controller_spec import ControllerSpec
-from ifir_ros.core.verify import verify_controller
+from ifir_ros.core.controllers.spec import ControllerSpec
+from ifir_ros.core.passivity.controller_certificate import verify_controller
 
 
 def pid(kp, ki, kd, tf=0.0, ts=0.005):

@@ -6,9 +6,9 @@ import pytest
 from scipy import signal
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.gram import ifir_gram
-from ifir_ros.core.reference import ReferenceModel
-from ifir_ros.core.vrft import (anti_alias_fir, apply_prefilter, default_prefilter, factor_for,
+from ifir_ros.core.vrft.gram import ifir_gram
+from ifir_ros.core.vrft.reference_model import ReferenceModel
+from ifir_ros.core.vrft.virtual_error import (anti_alias_fir, apply_prefilter, default_prefilter, factor_for,
                                 iv_gram, prepare, resample, resample_segments, virtual_error)
 
 TS = 0.005
@@ -201,7 +201,7 @@ def test_iv_gram_is_symmetrised_cross_product():
     e0 = rng.standard_normal((800, 2))
     e1, e2 = e0 + 0.1 * rng.standard_normal(e0.shape), e0 + 0.1 * rng.standard_normal(e0.shape)
     u = rng.standard_normal((800, 2))
-    from ifir_ros.core.gram import regressor_rows
+    from ifir_ros.core.vrft.gram import regressor_rows
     phi1, t = regressor_rows(e1, 3, TS)
     phi2, _ = regressor_rows(e2, 3, TS)
     g = iv_gram(e1, e2, u, 3, TS)
@@ -231,7 +231,7 @@ def test_prepare_from_1khz_data():
 def test_resample_by_one_is_identity_for_both_methods():
     """The 1 kHz PID is trained at the data rate: D = 1 must not filter (and must not fail)."""
     import numpy as np
-    from ifir_ros.core.vrft import resample
+    from ifir_ros.core.vrft.virtual_error import resample
     rng = np.random.default_rng(3)
     u, y = rng.normal(size=(50, 2)), rng.normal(size=(50, 2))
     for method in ('mean', 'fir'):

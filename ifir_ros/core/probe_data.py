@@ -31,7 +31,7 @@ class ProbeData:
         The arm's joint record at the same instants, all three or none: the joint positions [rad]
         and velocities [rad/s] the probe measured and the joint torques it commanded, without
         gravity [Nm]. A Cartesian record's u and y pass through the arm; the prediction's arm model
-        (``core/arm_model.py``) is identified from these.
+        (``core/prediction/arm_model.py``) is identified from these.
     """
 
     u: np.ndarray

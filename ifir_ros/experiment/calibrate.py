@@ -21,8 +21,8 @@ import time
 import yaml
 
 from ifir_ros.core.errors import IfirError, InputError
-from ifir_ros.interface.atomic import atomic_write
-from ifir_ros.interface.plant_file import PLANT_KEYS
+from ifir_ros.formats.atomic import atomic_write
+from ifir_ros.formats.plant_file import PLANT_KEYS
 
 JOINT_EXPERIMENTS = ('joint_nominal', 'joint_dynamics_change', 'joint_retrained')
 CARTESIAN_EXPERIMENTS = ('cartesian_siso_mr1', 'cartesian_mimo_mr1', 'cartesian_mimo_mr2')
@@ -67,7 +67,7 @@ def candidate_values(point):
 
 def pid_rows(name, values, cache, work, say):
     """[(experiment, profile, pid NRMSE, paper PID NRMSE)] of one experiment on a candidate plant."""
-    from .run import load_setup, run_experiment, summary_rows
+    from ifir_ros.experiment.run import load_setup, run_experiment, summary_rows
     profiles = list(load_setup(name).exp['paper.profiles'])
     # The paper's PID figures come from the paper's protocol, so the candidates run it too: its
     # ten-line probe, whatever the experiments' default design. Another probe would put its own

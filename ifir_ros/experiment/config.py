@@ -14,10 +14,10 @@ import os
 
 import yaml
 
-from ..core.errors import InputError
-from ..interface.share import config_dirs
-from ifir_ros.interface.params import Param, Schema, check_sections, load_parameter_file, node_section
-from ifir_ros.interface.schemas import BASELINES, BRIDGE_SCHEMA, CONTROLLER_SCHEMA, FILE_SECTIONS
+from ifir_ros.core.errors import InputError
+from ifir_ros.formats.share import config_dirs
+from ifir_ros.params.schema import Param, Schema, check_sections, load_parameter_file, node_section
+from ifir_ros.params.nodes import BASELINES, BRIDGE_SCHEMA, CONTROLLER_SCHEMA, FILE_SECTIONS
 
 PROFILES = ('step', 'bode', 'random', 'trapezoid', 'sine')
 CONTROLLERS = ('ifir',) + BASELINES   # the passive iFIR and the trainer's baselines

@@ -5,12 +5,12 @@ import os
 import numpy as np
 from scipy import signal as sps
 
-from .. import plots
-from ..core.hermitian import fir_hermitian
-from ..core.metrics import dft_gain_phase
-from ..interface.plant_file import PLANT_FILE
-from ..interface.schemas import plant_values
-from .run import bode_point
+from ifir_ros import plots
+from ifir_ros.core.passivity.hermitian import fir_hermitian
+from ifir_ros.core.signals.metrics import dft_gain_phase
+from ifir_ros.formats.plant_file import PLANT_FILE
+from ifir_ros.params.nodes import plant_values
+from ifir_ros.experiment.run import bode_point
 
 NAMES = ('pid', 'ifir', 'ifir_unconstrained')
 
@@ -25,7 +25,7 @@ def _fmt(x, digits=3):
 
 def results_json(outcome):
     """The results object of docs/interfaces.md (plus Bode points and wall times)."""
-    from .run import summary_rows
+    from ifir_ros.experiment.run import summary_rows
     setup = outcome.setup
     res = {'experiment': setup.name, 'rows': summary_rows(outcome),
            'training_seconds': {n: s.training.get('seconds') for n, s in outcome.specs.items()},
@@ -175,13 +175,13 @@ def plant_line(setup):
 
 
 CHANNEL_MODEL_TEXT = (
-    'A plant model of the probe record (`core/prediction.py`): a first-order ARX model corrected to '
+    'A plant model of the probe record (`core/prediction/channel.py`): a first-order ARX model corrected to '
     'the frequency response at the probe\'s lines where each segment holds two periods in steady '
     'state, a rigid impedance (M s + D) e^{sT} fitted to the lines where it holds one, the ARX model '
     'with a Coulomb term where it holds less. It runs in closed loop at 1 kHz with each trained '
     'controller at its own rate on the same references.')
 ARM_MODEL_TEXT = (
-    'An arm model of the probe\'s joint record (`core/arm_model.py`): the joint-space mass matrix at '
+    'An arm model of the probe\'s joint record (`core/prediction/arm_model.py`): the joint-space mass matrix at '
     'the probe\'s pose, each joint\'s viscous and Coulomb friction and the torque path\'s delay, '
     'identified by least squares on the filtered inverse dynamics. It runs at 1 kHz under each '
     'trained controller at its own rate with the controller node\'s Cartesian law (J_v^T u plus the '

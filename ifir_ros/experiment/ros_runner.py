@@ -33,14 +33,14 @@ import time
 
 import numpy as np
 
-from ..core import kinematics
-from ..core.errors import IfirError, InputError
-from ifir_ros.interface.controller_file import save_controller
-from ifir_ros.interface.params import write_parameter_file
-from ..runtime.scheduler import SIM_DT
-from ..supervisor import Supervisor, fresh_domain_id, graph_env
-from ifir_ros.interface.schemas import controller_config
-from .run import Outcome, Run, prepare_controllers, profile_tests
+from ifir_ros.core.robot import kinematics
+from ifir_ros.core.errors import IfirError, InputError
+from ifir_ros.formats.controller_file import save_controller
+from ifir_ros.params.schema import write_parameter_file
+from ifir_ros.runtime.clocks import SIM_DT
+from ifir_ros.supervisor import Supervisor, fresh_domain_id, graph_env
+from ifir_ros.params.nodes import controller_config
+from ifir_ros.experiment.run import Outcome, Run, prepare_controllers, profile_tests
 
 __all__ = ['run_experiment_ros', 'evaluate_ros', 'GraphRun', 'graph_sections', 'abort_tick', 'GraphError',
            'DomainTaken']
@@ -147,7 +147,7 @@ class _Session:
         from rclpy.qos import QoSProfile
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray, String
-        from ..nodes.common import COMMAND_QOS, LATCHED_QOS, STATE_QOS
+        from ifir_ros.nodes.common import COMMAND_QOS, LATCHED_QOS, STATE_QOS
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
@@ -178,7 +178,7 @@ class _Session:
     def _make_reference_publisher(self, setup):
         from geometry_msgs.msg import Twist, TwistStamped
         from sensor_msgs.msg import JointState
-        from ..nodes.common import REFERENCE_QOS
+        from ifir_ros.nodes.common import REFERENCE_QOS
         c = setup.controller
         if c['space'] == 'joint':
             self.kind, msg_type, topic = 'joint', JointState, 'reference/joint_velocity'

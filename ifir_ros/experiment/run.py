@@ -11,25 +11,27 @@ import time
 
 import numpy as np
 
-from ..core import kinematics, signals
-from ..core.errors import InputError
-from ifir_ros.core.controller_spec import ControllerSpec
+from ifir_ros.core.robot import kinematics
+from ifir_ros.core.signals import profiles as signals
+from ifir_ros.core.errors import InputError
+from ifir_ros.core.controllers.spec import ControllerSpec
 from ifir_ros.core.probe_data import ProbeData
-from ifir_ros.interface.probe_file import save_probe_data
-from ..core.metrics import dft_gain_phase, improvement_pct, nrmse
-from ..core import arm_model, prediction
-from ifir_ros.interface.params import ROS_BUILTIN, flatten, node_section
-from ..core.reference import ReferenceModel
-from ifir_ros.interface.schemas import trainer_config
-from ..core.training import train
-from ..core.verify import verify_controller
-from ..runtime.controller import VelocityControllerRuntime
-from ..runtime.lockstep import SIM_DT, run_closed_loop, run_probe
-from ..runtime.probe import ProbeRuntime
-from ifir_ros.interface.schemas import (BRIDGE_SCHEMA, CONTROLLER_SCHEMA, PROBE_SCHEMA, controller_config,
+from ifir_ros.formats.probe_file import save_probe_data
+from ifir_ros.core.signals.metrics import dft_gain_phase, improvement_pct, nrmse
+from ifir_ros.core.prediction import arm_model
+from ifir_ros.core.prediction import channel as prediction
+from ifir_ros.params.schema import ROS_BUILTIN, flatten, node_section
+from ifir_ros.core.vrft.reference_model import ReferenceModel
+from ifir_ros.params.nodes import trainer_config
+from ifir_ros.core.training.pipeline import train
+from ifir_ros.core.passivity.controller_certificate import verify_controller
+from ifir_ros.runtime.controller import VelocityControllerRuntime
+from ifir_ros.runtime.lockstep import SIM_DT, run_closed_loop, run_probe
+from ifir_ros.runtime.probe import ProbeRuntime
+from ifir_ros.params.nodes import (BRIDGE_SCHEMA, CONTROLLER_SCHEMA, PROBE_SCHEMA, controller_config,
                                probe_config, sim_kwargs)
-from .config import experiment_config, find_experiment, load_document
-from .progress import Progress
+from ifir_ros.experiment.config import experiment_config, find_experiment, load_document
+from ifir_ros.experiment.progress import Progress
 
 
 @dataclass
@@ -320,10 +322,10 @@ def prepare_controllers(setup, out_dir, say=print, cache=None):
 def predict(setup, data, specs, plant=None, notes=None):
     """Predicted NRMSE per non-Bode profile and controller, from the probe data alone.
 
-    A Cartesian record with its joint record is predicted on its arm model (``core/arm_model.py``),
+    A Cartesian record with its joint record is predicted on its arm model (``core/prediction/arm_model.py``),
     run from the evaluation's start pose with the controller's pose task; any other record, and one
     whose joint record cannot identify the arm, on the channel model (``plant``, or fitted here to
-    ``data``: ``core/prediction.py``). Both models are at the record's own period (1 kHz), so the
+    ``data``: ``core/prediction/channel.py``). Both models are at the record's own period (1 kHz), so the
     references are the evaluation's own profiles sampled there, and each controller runs with the
     runtime's timing.
 
@@ -403,7 +405,7 @@ def _training_key(setup):
 
 
 def _write_controllers(out_dir, specs, training):
-    from ifir_ros.interface.controller_file import save_controller
+    from ifir_ros.formats.controller_file import save_controller
     folder = os.path.join(out_dir, 'controllers')
     os.makedirs(folder, exist_ok=True)
     for name, spec in specs.items():

@@ -48,8 +48,8 @@ from ifir_ros.nodes.common import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, JOIN
 from ifir_ros.nodes.bridge_status import WindowStats, diagnostic_level
 from ifir_ros.runtime.bridge import BridgeCore
 from ifir_ros.runtime.lockstep import initial_state
-from ifir_ros.runtime.scheduler import SIM_DT, next_boundary
-from ifir_ros.interface.schemas import BRIDGE_SCHEMA, sim_kwargs
+from ifir_ros.runtime.clocks import SIM_DT, next_boundary
+from ifir_ros.params.nodes import BRIDGE_SCHEMA, sim_kwargs
 
 __all__ = ['BridgeNode', 'rotation_to_quaternion', 'main']
 

@@ -10,7 +10,7 @@ degrade: it runs as fast as the graph answers.
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 
-from ifir_ros.runtime.scheduler import SIM_DT
+from ifir_ros.runtime.clocks import SIM_DT
 
 __all__ = ['WindowStats', 'timing_level', 'diagnostic_level']
 

@@ -30,9 +30,9 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from ifir_ros.core.errors import IfirError, InputError
-from ifir_ros.core.kinematics import JOINT_NAMES
-from ifir_ros.runtime.scheduling import thread_ids
-from ifir_ros.interface.params import ROS_BUILTIN
+from ifir_ros.core.robot.kinematics import JOINT_NAMES
+from ifir_ros.runtime.os_priority import thread_ids
+from ifir_ros.params.schema import ROS_BUILTIN
 
 __all__ = ['ConfigRefused', 'declare_schema', 'node_parameters_from_file', 'schema_callback',
            'run_node', 'STATE_QOS', 'COMMAND_QOS', 'CLOCK_QOS', 'LATCHED_QOS', 'REFERENCE_QOS',
@@ -79,7 +79,7 @@ class ConfigRefused(InputError):
     """A node refuses its configuration at start (logged with the parameter's name, exit code 2)."""
 
 
-# franka_description's robot types whose kinematics are ifir_ros.core.kinematics' (the FR3's).
+# franka_description's robot types whose kinematics are ifir_ros.core.robot.kinematics' (the FR3's).
 ROBOT_TYPES = ('fr3',)
 _PREFIX = re.compile(r'[A-Za-z][A-Za-z0-9_]*')
 
@@ -173,7 +173,7 @@ def declare_schema(node, schema, dynamic=()):
     Parameters
     ----------
     node : rclpy.node.Node
-    schema : ifir_ros.interface.params.Schema
+    schema : ifir_ros.params.schema.Schema
     dynamic : iterable of str
         Parameters that may change at run time (the others are declared read-only).
 
@@ -245,7 +245,7 @@ def node_parameters_from_file(path, node):
     rclpy's own reader (`rclpy.parameter.parameter_dict_from_yaml_file`).
 
     What rclpy gives a node started with ``--params-file path``; the CLIs without rclpy read the
-    same file with ``ifir_ros.interface.params.node_section`` (test_ros_params checks they agree).
+    same file with ``ifir_ros.params.schema.node_section`` (test_ros_params checks they agree).
     """
     from rclpy.parameter import parameter_dict_from_yaml_file, parameter_value_to_python
     raw = parameter_dict_from_yaml_file(str(path), use_wildcard=True, target_nodes=[node])

@@ -9,7 +9,7 @@ velocity), ``reference/joint_velocity_array`` (Float64MultiArray in ``joints`` o
 Publishes ``effort_controller/commands`` (Float64MultiArray, 7 torques without gravity) and
 ``diagnostics``.
 
-Clocks (`ifir_ros.runtime.scheduler`): ``realtime`` stamps states and references with their
+Clocks (`ifir_ros.runtime.clocks`): ``realtime`` stamps states and references with their
 receive time (time.monotonic) and asks `RealtimeClock` whether a state or the wall timer ticks;
 the timer keeps the rate and gives the safe torque after ``state_timeout`` when states stop.
 ``lockstep`` uses simulated time from the JointState header and asks `LockstepClock`, which ticks
@@ -49,7 +49,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from ifir_ros.core.errors import IfirError, InputError
-from ifir_ros.interface.controller_file import (check_controller_path, check_update_size,
+from ifir_ros.formats.controller_file import (check_controller_path, check_update_size,
                                                 load_controller, load_controller_message,
                                                 load_controller_text)
 from ifir_ros.nodes.overrides import declare_overrides
@@ -60,8 +60,8 @@ from ifir_ros.nodes.common import (COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, Jo
                                    set_realtime_priority, stamp_to_sec)
 from ifir_ros.runtime.controller import VelocityControllerRuntime, joint_state_by_name
 from ifir_ros.runtime.loader import ControllerLoader
-from ifir_ros.runtime.scheduler import LockstepClock, RealtimeClock, period_ticks
-from ifir_ros.interface.schemas import CONTROLLER_SCHEMA, controller_config
+from ifir_ros.runtime.clocks import LockstepClock, RealtimeClock, period_ticks
+from ifir_ros.params.nodes import CONTROLLER_SCHEMA, controller_config
 
 __all__ = ['ControllerNode', 'spec_from_text', 'guarded', 'main']
 

@@ -27,9 +27,9 @@ from ifir_ros.nodes.common import (COMMAND_QOS, EXIT_CONFIG, LATCHED_QOS, STATE_
                                    declare_schema, request_stop, run_node,
                                    set_realtime_priority, stamp_to_sec)
 from ifir_ros.runtime.probe import ProbeRuntime
-from ifir_ros.runtime.record_writer import RecordWriter
-from ifir_ros.runtime.recording import ProbeRecorder
-from ifir_ros.interface.schemas import PROBE_SCHEMA, probe_config
+from ifir_ros.runtime.recorder_process import RecordWriter
+from ifir_ros.runtime.probe_recorder import ProbeRecorder
+from ifir_ros.params.nodes import PROBE_SCHEMA, probe_config
 
 __all__ = ['ProbeNode', 'main']
 

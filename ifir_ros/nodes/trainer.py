@@ -1,4 +1,4 @@
-# trainer.py - the training node (rclpy adapter over ifir_ros.core.training)
+# trainer.py - the training node (rclpy adapter over ifir_ros.core.training.pipeline)
 """Trainer node ``trainer``: trains on probe data when told and hands the result to the controller.
 
 Service ``~/train`` (std_srvs/Trigger) trains on the ``data`` parameter (or the last path announced
@@ -20,11 +20,11 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ifir_ros.core.errors import IfirError, InputError
-from ifir_ros.interface.schemas import TRAINER_SCHEMA, trainer_config
-from ifir_ros.core.training import train
+from ifir_ros.params.nodes import TRAINER_SCHEMA, trainer_config
+from ifir_ros.core.training.pipeline import train
 from ifir_ros.train_cli import load_data
-from ifir_ros.core.training_limits import check_record
-from ifir_ros.interface.outputs import write_outputs
+from ifir_ros.core.training.limits import check_record
+from ifir_ros.formats.output_set import write_outputs
 from ifir_ros.nodes.overrides import declare_overrides
 from ifir_ros.nodes.common import (LATCHED_QOS, ConfigRefused, declare_schema, run_node,
                                    schema_callback)

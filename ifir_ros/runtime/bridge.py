@@ -21,7 +21,7 @@ until the next valid command.
 import numpy as np
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.kinematics import TAU_MAX
+from ifir_ros.core.robot.kinematics import TAU_MAX
 
 __all__ = ['BridgeCore', 'TIME_MODES', 'COMM_LOSS']
 

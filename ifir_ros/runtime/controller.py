@@ -14,9 +14,9 @@ import importlib
 import numpy as np
 
 from ifir_ros.core.errors import InputError, NotPassiveError
-from ifir_ros.core.kinematics import DDQ_MAX, DQ_MAX
+from ifir_ros.core.robot.kinematics import DDQ_MAX, DQ_MAX
 # The pose task is pure math shared with the probe and the prediction; its names stay importable here.
-from ifir_ros.core.pose_task import TASK_GAIN_DEFAULTS, TaskGains, orientation_error, pose_task_torque
+from ifir_ros.core.robot.pose_task import TASK_GAIN_DEFAULTS, TaskGains, orientation_error, pose_task_torque
 from ifir_ros.core.validation import broadcast_vector, positive
 
 __all__ = ['ControllerConfig', 'VelocityControllerRuntime', 'TaskGains', 'pose_task_torque',
@@ -38,11 +38,11 @@ def load_kinematics(kinematics=None):
     ----------
     kinematics : module or object, optional
         Anything with ``forward_kinematics(q) -> (4, 4)``, ``jacobian(q) -> (6, 7)``, ``JOINT_NAMES``,
-        ``Q_MIN``, ``Q_MAX``, ``DQ_MAX``, ``TAU_MAX``. Default: ``ifir_ros.core.kinematics``.
+        ``Q_MIN``, ``Q_MAX``, ``DQ_MAX``, ``TAU_MAX``. Default: ``ifir_ros.core.robot.kinematics``.
     """
     if kinematics is not None:
         return kinematics
-    return importlib.import_module('ifir_ros.core.kinematics')
+    return importlib.import_module('ifir_ros.core.robot.kinematics')
 
 
 def joint_state_by_name(names, position, velocity, joint_names):
@@ -94,7 +94,7 @@ class ControllerConfig:
     """Validated configuration of `VelocityControllerRuntime` (errors name the field).
 
     The defaults below are the controller node's parameter defaults too: ``CONTROLLER_SCHEMA``
-    (``ifir_ros.interface.schemas``) reads them from these fields.
+    (``ifir_ros.params.nodes``) reads them from these fields.
 
     Attributes
     ----------
@@ -240,14 +240,14 @@ class ControllerConfig:
 def check_passivity(spec, certify=None):
     """Re-check a controller spec's passivity from its coefficients; return (certified, reason).
 
-    Uses ``ifir_ros.core.verify.verify_controller`` (the one passivity check of the package) at
+    Uses ``ifir_ros.core.passivity.controller_certificate.verify_controller`` (the one passivity check of the package) at
     the file's recorded grid resolution or 2^16, whichever is finer: the file's own verdict is
     never trusted, only its resolution. ``certify`` overrides the check (tests).
     """
     if certify is not None and spec.kind == 'ifir':
         cert = certify(spec.H, spec.Gamma)
     else:
-        from ..core.verify import verify_controller
+        from ifir_ros.core.passivity.controller_certificate import verify_controller
         grid = int((spec.passivity or {}).get('grid') or 0)
         cert = verify_controller(spec, grid=min(max(grid, 2 ** 16), 2 ** 21))
     if not cert.certified:
@@ -281,9 +281,9 @@ class VelocityControllerRuntime:
     config : ControllerConfig
     controller_factory : callable, optional
         ``spec -> controller`` (objects with step/reset/swap); default
-        ``ifir_ros.core.controller_spec.make_controller``.
+        ``ifir_ros.core.controllers.spec.make_controller``.
     certify : callable, optional
-        ``(H, Gamma) -> Certificate``; default ``ifir_ros.core.passivity.certify``.
+        ``(H, Gamma) -> Certificate``; default ``ifir_ros.core.passivity.certificate.certify``.
     """
 
     def __init__(self, config, controller_factory=None, certify=None):
@@ -471,7 +471,7 @@ class VelocityControllerRuntime:
     # ----------------------------------------------------------------- controller loading
     def _make(self, spec):
         if self._factory is None:
-            self._factory = importlib.import_module('ifir_ros.core.controller_spec').make_controller
+            self._factory = importlib.import_module('ifir_ros.core.controllers.spec').make_controller
         return self._factory(spec)
 
     def _check(self, spec):

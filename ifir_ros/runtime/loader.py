@@ -107,7 +107,7 @@ def _serve_updates(listener, events, stop, handled):
 def check_update(data):
     """(spec, passive, why, too_large) of a serialized ``controller/update`` message: refused
     undecoded over `MAX_UPDATE_BYTES`, else decoded and certified as `load_and_check` does."""
-    from ifir_ros.interface.controller_file import check_update_size
+    from ifir_ros.formats.controller_file import check_update_size
     try:
         check_update_size(len(data))
     except IfirError as exc:
@@ -117,8 +117,8 @@ def check_update(data):
 
 def _lower_priority():
     import signal
-    from ifir_ros.runtime.record_writer import die_with_parent
-    from ifir_ros.runtime.scheduling import normal_scheduling
+    from ifir_ros.runtime.recorder_process import die_with_parent
+    from ifir_ros.runtime.os_priority import normal_scheduling
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the node's Ctrl-C is the node's to handle
     die_with_parent(signal.SIGKILL)   # nothing to save: a killed node's loads die with it
     normal_scheduling(WORKER_NICENESS)
@@ -126,8 +126,8 @@ def _lower_priority():
 
 def _warm_up():
     """Import what a load needs, so the first real load costs only the load."""
-    import ifir_ros.interface.controller_file  # noqa: F401
-    import ifir_ros.core.verify  # noqa: F401
+    import ifir_ros.formats.controller_file  # noqa: F401
+    import ifir_ros.core.passivity.controller_certificate  # noqa: F401
     return os.getpid()
 
 
@@ -141,7 +141,7 @@ def load_and_check(source, kind='path'):
     ----------
     source : str or bytes
         A file path (``kind='path'``), YAML text (``'text'``) or a serialized ``std_msgs/String``
-        (``'message'``, see `ifir_ros.interface.controller_file.update_text`).
+        (``'message'``, see `ifir_ros.formats.controller_file.update_text`).
     kind : str
 
     Returns
@@ -150,7 +150,7 @@ def load_and_check(source, kind='path'):
         ``spec`` None when the file was refused, ``why`` its named error then. Errors come back as
         text: the package's exceptions take (field, message) and would not unpickle.
     """
-    from ifir_ros.interface import controller_file
+    from ifir_ros.formats import controller_file
     from ifir_ros.runtime.controller import check_passivity
     read = {'path': controller_file.load_controller, 'text': controller_file.load_controller_text,
             'message': controller_file.load_controller_message}[kind]

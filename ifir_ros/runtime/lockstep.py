@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.runtime.scheduler import SIM_DT, LockstepClock, period_ticks
+from ifir_ros.runtime.clocks import SIM_DT, LockstepClock, period_ticks
 
 __all__ = ['SIM_DT', 'ClosedLoopLog', 'ProbeRunResult', 'run_closed_loop', 'run_probe',
            'initial_state']

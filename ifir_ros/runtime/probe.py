@@ -19,8 +19,8 @@ import json
 import numpy as np
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.excitation import flat_velocity_weights, harmonic_lines, schroeder_phases
-from ifir_ros.core.pose_task import TASK_GAIN_DEFAULTS, TaskGains, pose_task_torque
+from ifir_ros.core.signals.excitation import flat_velocity_weights, harmonic_lines, schroeder_phases
+from ifir_ros.core.robot.pose_task import TASK_GAIN_DEFAULTS, TaskGains, pose_task_torque
 from ifir_ros.core.validation import broadcast_vector, positive
 from ifir_ros.runtime.controller import load_kinematics
 
@@ -75,7 +75,7 @@ class ProbeConfig:
     """Validated probe configuration.
 
     The defaults below are the probe node's parameter defaults too: ``PROBE_SCHEMA``
-    (``ifir_ros.interface.schemas``) reads them from these fields, with 0 for "not set".
+    (``ifir_ros.params.nodes``) reads them from these fields, with 0 for "not set".
 
     Attributes
     ----------
@@ -87,7 +87,7 @@ class ProbeConfig:
     design : {'paper', 'broadband'}
         ``paper``: the paper's protocol, equal lines from ``n_sines``, ``w_min``, ``w_max``.
         ``broadband``: quasi-logarithmic harmonic lines from ``broadband_lines``,
-        ``broadband_w_min``, ``broadband_w_max`` (`ifir_ros.core.excitation`), amplitudes
+        ``broadband_w_min``, ``broadband_w_max`` (`ifir_ros.core.signals.excitation`), amplitudes
         proportional to 1/w (every line the same velocity), Schroeder phases of that flat velocity
         spectrum; the period is 2 pi / broadband_w_min on the 10 ms grid.
     n_sines, w_min, w_max : int, float, float

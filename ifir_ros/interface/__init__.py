@@ -1,1 +1,0 @@
-"""What the package promises outside itself: file formats, parameter schemas, the training output set."""

@@ -59,7 +59,7 @@ def killed_after_writing(script, bag):
 
 def describe(bag):
     from ifir_ros.core.errors import InputError
-    from ifir_ros.runtime.probe_recorder import read_probe_bag
+    from ifir_ros.formats.probe_bag import read_probe_bag
     files = sorted(os.listdir(bag)) if os.path.isdir(bag) else []
     sizes = {f: os.path.getsize(os.path.join(bag, f)) for f in files}
     try:

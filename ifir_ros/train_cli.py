@@ -5,25 +5,14 @@ the offending field; exit 1 with one line when the synthesis itself fails (no ce
 or memory runs out.
 """
 import argparse
-import os
 import sys
 
 from ifir_ros.core.errors import IfirError, InputError
-from ifir_ros.formats.probe_file import load_probe_data
+from ifir_ros.formats.probe_bag import read_record
 from ifir_ros.params.nodes import load_trainer_config
 from ifir_ros.core.training.pipeline import train
 from ifir_ros.core.training.limits import check_record, check_training_inputs
 from ifir_ros.formats.output_set import check_out_dir, write_outputs
-
-
-def load_data(path):
-    """A probe ``.npz`` or a rosbag2 directory written by the probe node."""
-    if os.path.isdir(path):
-        from ifir_ros.runtime.probe_recorder import read_probe_bag
-        return read_probe_bag(path)
-    if not os.path.exists(path):
-        raise InputError('data', f'{path} does not exist')
-    return load_probe_data(path)
 
 
 def build_parser():
@@ -42,7 +31,7 @@ def main(argv=None):
     try:
         check_out_dir(args.out)
         config = load_trainer_config(args.config)
-        data = load_data(args.data)
+        data = read_record(args.data)
         check_training_inputs(data, config)   # a record too short or too large is named as such first
         check_record(data)
         result = train(data, config, progress=progress)

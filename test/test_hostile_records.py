@@ -24,7 +24,8 @@ from ifir_ros.core.training.limits import check_record
 from ifir_ros.params.schema import check_sections, load_parameter_file
 from ifir_ros.formats.probe_file import load_probe_data, save_probe_data
 from ifir_ros.params.nodes import FILE_SECTIONS, load_trainer_config
-from ifir_ros.runtime.probe_recorder import ProbeRecorder, read_probe_bag
+from ifir_ros.formats.probe_bag import read_probe_bag
+from ifir_ros.runtime.probe_recorder import ProbeRecorder
 from ifir_ros.train_cli import main as train_main
 from test_training import plant_data
 

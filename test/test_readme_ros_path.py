@@ -288,7 +288,7 @@ def _probe_and_train(cwd, argv, env, name):
     from ifir_ros.formats.controller_file import load_controller
     from ifir_ros.params.schema import load_parameter_file, node_section
     from ifir_ros.formats.probe_file import load_probe_data
-    from ifir_ros.runtime.probe_recorder import read_probe_bag
+    from ifir_ros.formats.probe_bag import read_probe_bag
     _, path, _ = _line_graph(cwd, argv)
     doc = load_parameter_file(path)
     trained = cwd / node_section(doc, 'trainer')['out_dir'] / 'ifir.yaml'

@@ -445,7 +445,7 @@ def _probe_reports(log):
 
 def test_realtime_probe_rolls_never_stall_the_loop(tmp_path):
     from ifir_ros.formats.probe_file import load_probe_data
-    from ifir_ros.runtime.probe_recorder import read_probe_bag
+    from ifir_ros.formats.probe_bag import read_probe_bag
     out = tmp_path / 'probe_out'
     params = write_params(tmp_path / 'p.yaml', {
         'bridge': dict(BRIDGE, **RT), 'probe': dict(RT, duration=5.0, out_dir=str(out))})

@@ -277,7 +277,7 @@ def test_bridge_paused_then_controller_killed_and_restarted(tmp_path, ros):
 
 
 def test_probe_killed_mid_record_leaves_readable_bag_and_npz(tmp_path, ros):
-    from ifir_ros.runtime.probe_recorder import read_probe_bag
+    from ifir_ros.formats.probe_bag import read_probe_bag
     out = tmp_path / 'probe_out'
     params = ros.write_params(tmp_path / 'p.yaml', {
         # What is tested is the kill: a longer command timeout than libfranka's 20 ms and SCHED_FIFO

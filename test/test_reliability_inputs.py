@@ -65,7 +65,7 @@ def _npz_corrupt(tmp):
 def _bag_missing_topic(tmp):
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
-    from ifir_ros.runtime.probe_recorder import read_probe_bag
+    from ifir_ros.formats.probe_bag import read_probe_bag
     store = get_typestore(Stores.ROS2_JAZZY)
     f64 = 'std_msgs/msg/Float64MultiArray'
     with Writer(tmp / 'bag', version=9, storage_plugin=StoragePlugin.MCAP) as w:

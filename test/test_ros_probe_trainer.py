@@ -11,7 +11,7 @@ from ros_support import Graph, Recorder, write_params
 from ifir_ros.formats.probe_file import load_probe_data
 from ifir_ros.nodes.common import LATCHED_QOS
 from ifir_ros.nodes.controller import spec_from_text
-from ifir_ros.runtime.probe_recorder import read_probe_bag
+from ifir_ros.formats.probe_bag import read_probe_bag
 
 DURATION = 2.0
 

@@ -5,7 +5,8 @@ import pytest
 from ifir_ros.runtime.controller import ControllerConfig, VelocityControllerRuntime
 from ifir_ros.runtime.lockstep import run_closed_loop, run_probe
 from ifir_ros.runtime.probe import ProbeConfig, ProbeRuntime
-from ifir_ros.runtime.probe_recorder import ProbeRecorder, read_probe_bag
+from ifir_ros.formats.probe_bag import read_probe_bag
+from ifir_ros.runtime.probe_recorder import ProbeRecorder
 from plant_doubles import DecoupledPlant, pid_spec
 
 Q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.2])

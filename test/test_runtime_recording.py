@@ -6,7 +6,8 @@ import pytest
 
 from ifir_ros.core.errors import InputError
 from ifir_ros.formats.probe_file import load_probe_data
-from ifir_ros.runtime.probe_recorder import ProbeRecorder, read_probe_bag
+from ifir_ros.formats.probe_bag import read_probe_bag
+from ifir_ros.runtime.probe_recorder import ProbeRecorder
 
 N = 2600
 

@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 from ifir_ros.core.errors import IfirError, InputError
 from ifir_ros.params.nodes import TRAINER_SCHEMA, trainer_config
 from ifir_ros.core.training.pipeline import train
-from ifir_ros.train_cli import load_data
+from ifir_ros.formats.probe_bag import read_record
 from ifir_ros.core.training.limits import check_record
 from ifir_ros.formats.output_set import write_outputs
 from ifir_ros.nodes.overrides import declare_overrides
@@ -79,7 +79,7 @@ class TrainerNode(Node):
         log = self.get_logger()
         if not path:
             return self._refuse('no data: set the data parameter or run the probe first')
-        data = load_data(path)
+        data = read_record(path)
         check_record(data)
         log.info(f'training on {path} ({data.n} samples at {data.ts:g} s)')
         result = train(data, self.config, progress=log.info)

@@ -1,35 +1,34 @@
-"""DESIGN.md's module table describes the tree as it is: every module listed, every listed file real."""
-import pathlib
-import re
+"""DESIGN.md's module table is the one tools/module_table.py generates from the tree as it is."""
+import importlib.util
+from pathlib import Path
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-PACKAGES = ('ifir_ros', 'sim_bridge')
-
-
-def _modules():
-    """Module paths as DESIGN.md names them: relative to ifir_ros/, or starting with sim_bridge/."""
-    found = set()
-    for package in PACKAGES:
-        for path in (ROOT / package).rglob('*.py'):
-            if path.name == '__init__.py':
-                continue
-            rel = path.relative_to(ROOT).as_posix()
-            found.add(rel[len('ifir_ros/'):] if rel.startswith('ifir_ros/') else rel)
-    return found
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def _table_paths():
-    text = (ROOT / 'DESIGN.md').read_text(encoding='utf-8')
-    table = text[text.index('## Modules'):]
-    table = table[:table.index('\n## ', 1)]
-    return set(re.findall(r'`([a-z0-9_/]+\.py)`', table))
+def _tool():
+    spec = importlib.util.spec_from_file_location('module_table', ROOT / 'tools' / 'module_table.py')
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    return tool
 
 
-def test_every_module_is_in_the_design_table():
-    missing = sorted(_modules() - _table_paths())
-    assert not missing, f'DESIGN.md lists no row for {missing}'
+def test_the_design_table_is_generated_from_the_tree():
+    tool = _tool()
+    design = (ROOT / 'DESIGN.md').read_text(encoding='utf-8')
+    assert design == tool.replaced(design, tool.table()), \
+        'DESIGN.md is out of date: run python tools/module_table.py --write'
 
 
-def test_every_file_in_the_design_table_exists():
-    stale = sorted(_table_paths() - _modules())
-    assert not stale, f'DESIGN.md lists files that do not exist: {stale}'
+def test_every_module_has_a_row_and_a_summary():
+    tool = _tool()
+    rows = tool.table().splitlines()[2:]
+    assert len(rows) == len(tool.modules())
+    empty = [row.split(' | ')[0] for row in rows if row.split(' | ')[1].strip() == '']
+    assert not empty, f'modules without a docstring: {empty}'
+
+
+def test_the_check_sees_a_stale_table(tmp_path):
+    tool = _tool()
+    design = (ROOT / 'DESIGN.md').read_text(encoding='utf-8')
+    stale = design.replace('| `ifir_ros/core/errors.py` |', '| `ifir_ros/core/mistakes.py` |')
+    assert stale != design and stale != tool.replaced(stale, tool.table())

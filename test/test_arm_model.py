@@ -188,7 +188,7 @@ def test_the_simulated_fr3s_cartesian_probe_gives_mujocos_mass_matrix():
     the calibrated plant on) holds MuJoCo's joint-space mass matrix at the probe's pose, on the
     joints the probe moves."""
     import mujoco
-    from ifir_ros.experiment.run import load_setup, make_sim
+    from ifir_ros.experiment.setup_config import load_setup, make_sim
     from ifir_ros.params.nodes import probe_config
     from ifir_ros.runtime.lockstep import run_probe
     from ifir_ros.runtime.probe import ProbeRuntime
@@ -211,7 +211,9 @@ def test_the_experiment_predicts_a_cartesian_record_on_its_arm_model():
     """ifir_experiment's prediction: the arm model from the evaluation's start pose when the record
     has its joint record, the channel models when it has not."""
     from sim_bridge.state import named_poses
-    from ifir_ros.experiment.run import load_setup, predict, profile_tests
+    from ifir_ros.experiment.evaluation import profile_tests
+    from ifir_ros.experiment.prediction import predict
+    from ifir_ros.experiment.setup_config import load_setup
     from ifir_ros.core.signals.metrics import nrmse
     setup = load_setup('cartesian_mimo_offset')
     M = _coupled_mass()
@@ -325,7 +327,8 @@ def test_the_experiment_predicts_an_unidentifiable_record_on_the_channels(couple
     """A Cartesian record at rest: the arm model refuses it, and the prediction falls back to the
     channel model by name, in training.json's notes and the report."""
     from ifir_ros.experiment.report import prediction_lines
-    from ifir_ros.experiment.run import load_setup, predict
+    from ifir_ros.experiment.prediction import predict
+    from ifir_ros.experiment.setup_config import load_setup
     setup = load_setup('cartesian_mimo_offset')
     rng = np.random.default_rng(8)
     data = replace(coupled_record[0], u=rng.normal(size=(12000, 3)),

@@ -311,7 +311,7 @@ def test_fr3_parameter_file_is_valid_for_rcl_and_the_controller_schema():
 def test_joint_names_follow_franka_description():
     from ifir_ros.core.errors import InputError
     from ifir_ros.nodes.common import JointNameMap, franka_joint_names
-    from ifir_ros.runtime.controller import joint_state_by_name
+    from ifir_ros.nodes.joint_state import joint_state_by_name
     assert franka_joint_names() == tuple(f'fr3_joint{i}' for i in range(1, 8))
     assert franka_joint_names('left', 'fr3') == tuple(f'left_fr3_joint{i}' for i in range(1, 8))
     for prefix in ('1arm', 'a b', '/ns'):

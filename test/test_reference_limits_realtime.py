@@ -25,7 +25,7 @@ from ros_support import Graph, Recorder, write_params  # noqa: E402
 from ifir_ros.core.robot.kinematics import DQ_MAX  # noqa: E402
 from ifir_ros.params.schema import load_parameter_file, node_section  # noqa: E402
 from ifir_ros.nodes.common import DIAGNOSTICS_QOS, LATCHED_QOS, REFERENCE_QOS  # noqa: E402
-from ifir_ros.runtime.controller import ControllerConfig  # noqa: E402
+from ifir_ros.runtime.controller_config import ControllerConfig  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTROLLER_FILE = ROOT / 'results' / 'joint_nominal' / 'controllers' / 'ifir.yaml'

@@ -20,7 +20,8 @@ from ifir_ros.formats.controller_file import load_controller, save_controller
 from ifir_ros.formats.probe_file import load_probe_data
 from ifir_ros.core.robot.kinematics import DQ_MAX
 from ifir_ros.runtime.bridge import COMM_LOSS, BridgeCore
-from ifir_ros.runtime.controller import ControllerConfig, VelocityControllerRuntime
+from ifir_ros.runtime.controller import VelocityControllerRuntime
+from ifir_ros.runtime.controller_config import ControllerConfig
 from ifir_ros.runtime.lockstep import run_closed_loop
 from ifir_ros.params.nodes import CONTROLLER_SCHEMA
 from sim_bridge import Fr3Sim

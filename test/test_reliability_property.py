@@ -12,7 +12,8 @@ from hypothesis import given, settings, strategies as st
 from ifir_ros.core.controllers.spec import ControllerSpec
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.robot.kinematics import TAU_MAX
-from ifir_ros.runtime.controller import ControllerConfig, VelocityControllerRuntime
+from ifir_ros.runtime.controller import VelocityControllerRuntime
+from ifir_ros.runtime.controller_config import ControllerConfig
 
 _Cert = namedtuple('_Cert', 'certified min_eig_F bound')
 # Non-passive on purpose (allow_non_passive): the limit must hold for any law, not just passive ones.

@@ -8,8 +8,9 @@ import pytest
 
 from ifir_ros.core.robot import kinematics as kin
 from ifir_ros.core.errors import InputError, NotPassiveError
-from ifir_ros.runtime.controller import (ControllerConfig, VelocityControllerRuntime,
-                                         orientation_error, pose_task_torque)
+from ifir_ros.core.robot.pose_task import orientation_error, pose_task_torque
+from ifir_ros.runtime.controller import VelocityControllerRuntime
+from ifir_ros.runtime.controller_config import ControllerConfig
 from ifir_ros.runtime.lockstep import run_closed_loop
 from plant_doubles import DecoupledPlant, ifir_spec, pid_spec
 
@@ -240,18 +241,18 @@ def test_twist_rate_limit_ramps_the_vector_keeping_its_direction():
 
 
 def test_every_experiment_profile_is_inside_its_reference_limit_and_unlimited_in_rate():
-    from ifir_ros.experiment import run
+    from ifir_ros.experiment import evaluation, setup_config
     from ifir_ros.params.schema import ROS_BUILTIN, load_parameter_file, node_section
     from ifir_ros.params.nodes import CONTROLLER_SCHEMA, controller_config
     configs = Path(__file__).resolve().parents[1] / 'config'
     paths = [p for p in sorted(configs.glob('*.yaml')) if p.name != 'ros_demo.yaml']
     assert len(paths) >= 8
     for path in paths:
-        setup = run.load_setup(path)
+        setup = setup_config.load_setup(path)
         cfg = controller_config(dict(setup.controller))
         # The paper's protocol: the evaluation feeds the true step (and the sines) unlimited.
         assert not cfg.reference_rate_limit, path
-        for profile, w, duration, reference in run.profile_tests(setup):
+        for profile, w, duration, reference in evaluation.profile_tests(setup):
             r = reference(np.arange(int(round(duration / 1e-3)) + 2) * 1e-3)
             if cfg.space == 'joint':
                 assert np.abs(r).max() <= cfg.reference_limit[cfg.joint_indices].min(), (path, profile)

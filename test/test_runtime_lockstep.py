@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from ifir_ros.runtime.controller import ControllerConfig, VelocityControllerRuntime
+from ifir_ros.runtime.controller import VelocityControllerRuntime
+from ifir_ros.runtime.controller_config import ControllerConfig
 from ifir_ros.runtime.lockstep import run_closed_loop, run_probe
 from ifir_ros.runtime.probe import ProbeConfig, ProbeRuntime
 from ifir_ros.formats.probe_bag import read_probe_bag
@@ -88,7 +89,7 @@ def test_real_fr3sim_probe_runs_inside_limits():
 def test_real_fr3sim_cartesian_control_and_probe():
     sim_mod = pytest.importorskip('sim_bridge')
     from ifir_ros.core.robot import kinematics as kin
-    from ifir_ros.runtime.controller import orientation_error
+    from ifir_ros.core.robot.pose_task import orientation_error
     sim = sim_mod.Fr3Sim(payload='none')
     sim.reset('cartesian_train')
     rt = VelocityControllerRuntime(ControllerConfig(space='cartesian'))

@@ -138,7 +138,8 @@ def test_realtime_timer_keeps_the_rate_when_states_stop_and_a_late_state_does_no
 
 def test_the_lockstep_runner_ticks_where_the_clock_says():
     from plant_doubles import DecoupledPlant, pid_spec
-    from ifir_ros.runtime.controller import ControllerConfig, VelocityControllerRuntime
+    from ifir_ros.runtime.controller import VelocityControllerRuntime
+    from ifir_ros.runtime.controller_config import ControllerConfig
     from ifir_ros.runtime.lockstep import run_closed_loop
     rt = VelocityControllerRuntime(ControllerConfig(rate_hz=250.0))
     rt.load(pid_spec(1.0, 8.0, ts=0.004))

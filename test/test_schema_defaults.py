@@ -7,7 +7,7 @@ import pytest
 from ifir_ros.experiment.config import EXPERIMENT_SCHEMA
 from ifir_ros.params.nodes import (BRIDGE_SCHEMA, CONTROLLER_SCHEMA, PROBE_SCHEMA, TRAINER_SCHEMA,
                                         controller_config, probe_config)
-from ifir_ros.runtime.controller import ControllerConfig
+from ifir_ros.runtime.controller_config import ControllerConfig
 from ifir_ros.runtime.probe import ProbeConfig
 
 

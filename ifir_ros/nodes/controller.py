@@ -58,7 +58,8 @@ from ifir_ros.nodes.common import (COMMAND_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, Jo
                                    REFERENCE_QOS, STATE_QOS, ConfigRefused, declare_schema,
                                    diagnostic_array, run_node, schema_callback,
                                    set_realtime_priority, stamp_to_sec)
-from ifir_ros.runtime.controller import VelocityControllerRuntime, joint_state_by_name
+from ifir_ros.nodes.joint_state import joint_state_by_name
+from ifir_ros.runtime.controller import VelocityControllerRuntime
 from ifir_ros.runtime.loader import ControllerLoader
 from ifir_ros.runtime.clocks import LockstepClock, RealtimeClock, period_ticks
 from ifir_ros.params.nodes import CONTROLLER_SCHEMA, controller_config

@@ -127,7 +127,7 @@ def _lower_priority():
 def _warm_up():
     """Import what a load needs, so the first real load costs only the load."""
     import ifir_ros.formats.controller_file  # noqa: F401
-    import ifir_ros.core.passivity.controller_certificate  # noqa: F401
+    import ifir_ros.runtime.controller_certify  # noqa: F401
     return os.getpid()
 
 
@@ -151,12 +151,12 @@ def load_and_check(source, kind='path'):
         text: the package's exceptions take (field, message) and would not unpickle.
     """
     from ifir_ros.formats import controller_file
-    from ifir_ros.runtime.controller import check_passivity
+    from ifir_ros.runtime.controller_certify import certify_for_loading
     read = {'path': controller_file.load_controller, 'text': controller_file.load_controller_text,
             'message': controller_file.load_controller_message}[kind]
     try:
         spec = read(source)
-        passive, why = check_passivity(spec)
+        passive, why = certify_for_loading(spec)
     except IfirError as exc:
         return None, False, str(exc)
     return spec, passive, why

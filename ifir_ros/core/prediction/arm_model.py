@@ -24,8 +24,9 @@ matrix that is zero or singular; dq and the command are scaled to unit peak firs
 finite record's squares stay within the floats.
 
 ``simulate_cartesian_loop`` runs a trained controller on it with the controller node's Cartesian
-law and timing; each step is exact for the friction as a set-valued force (a joint at rest stays
-there while the torque that would move it is within F_c), which a smooth tanh term is not.
+law (``core/controllers/law.py``) and timing; each step is exact for the friction as a set-valued
+force (a joint at rest stays there while the torque that would move it is within F_c), which a
+smooth tanh term is not.
 """
 from dataclasses import dataclass
 
@@ -35,8 +36,8 @@ from scipy import signal
 from ifir_ros.core.robot import kinematics as default_kinematics
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.vrft.gram import segment_starts
-from ifir_ros.core.robot.pose_task import pose_task_torque
-from ifir_ros.core.prediction.channel import DIVERGENCE_FACTOR, runtime_controller
+from ifir_ros.core.controllers.law import CartesianOutput
+from ifir_ros.core.prediction.channel import DIVERGENCE_FACTOR, model_law
 
 __all__ = ['ArmModel', 'identify_arm', 'step_arm', 'step_inverse', 'simulate_cartesian_loop']
 
@@ -370,11 +371,11 @@ def _held_impulse(W, free, p, held):
 def simulate_cartesian_loop(model, spec, r, q0, gains, kinematics=default_kinematics):
     """Flange velocity J_v(q) dq of the arm under a Cartesian velocity controller, from rest at q0.
 
-    The controller runs as the controller node does in Cartesian space: every k-th period (k = its
-    period over the model's; a PID every period, its gains being rate-free) on the mean joint
-    velocity since its last tick through J_v at the current q; it commands J_v^T u plus the pose
-    task holding q0's orientation, held until its next tick, and the arm feels it ``delay`` periods
-    later.
+    The controller runs with the runtime's `VelocityLaw` and `CartesianOutput`: every k-th period
+    (k = its period over the model's; a PID every period, its gains being rate-free) on the mean
+    joint velocity since its last tick through J_v at the current q; it commands J_v^T u plus the
+    pose task holding q0's orientation, held until its next tick, and the arm feels it ``delay``
+    periods later.
 
     Parameters
     ----------
@@ -396,27 +397,24 @@ def simulate_cartesian_loop(model, spec, r, q0, gains, kinematics=default_kinema
     if r.ndim != 2 or r.shape[1] != 3 or spec.nc != 3:
         raise InputError('spec', f'the arm model runs a 3-channel Cartesian controller (nc {spec.nc}, '
                                  f'r {r.shape})')
-    controller, every = runtime_controller(spec, model.ts)
+    law, every = model_law(spec, model.ts, 7)
+    cartesian = CartesianOutput(kinematics, q0, gains)
     inverse = step_inverse(model)
     q, dq = np.array(q0, float), np.zeros(7)
-    R0 = np.asarray(kinematics.forward_kinematics(q))[:3, :3].copy()
     pending = np.zeros((model.delay + 1, 7))       # ring of the commands on their way
     n = r.shape[0]
     y = np.zeros((n, 3))
-    dq_sum, tau = np.zeros(7), np.zeros(7)
+    tau = np.zeros(7)
     limit = DIVERGENCE_FACTOR * max(float(np.max(np.abs(r))), 1e-12)
     for t in range(n):
-        J = np.asarray(kinematics.jacobian(q))
-        y[t] = J[:3] @ dq
+        J = cartesian.jacobian(q)
+        y[t] = cartesian.output(J, dq)
         if not np.all(np.isfinite(y[t])) or np.max(np.abs(y[t])) > limit:
             return None
-        dq_sum += dq
+        law.sample(dq)
         if t % every == 0:
-            R = np.asarray(kinematics.forward_kinematics(q))[:3, :3]
-            measured = J[:3] @ (dq_sum / min(every, t + 1))
-            dq_sum[:] = 0.0
-            u = np.asarray(controller.step(r[t] - measured), float).reshape(3)
-            tau = J[:3].T @ u + pose_task_torque(J, R, dq, q, R0, q0, gains)
+            u, _ = law.step(r[t], cartesian.output(J, law.end_period()))
+            tau = cartesian.torque(u, J, q, dq)
         # The command of tick t acts from tick t + delay to the next one.
         pending[t % len(pending)] = tau
         dq = step_arm(model, dq, pending[(t + 1) % len(pending)], inverse)

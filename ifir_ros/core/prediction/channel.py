@@ -19,10 +19,10 @@ heavy direction where the lines show 9-13 kg from 10 to 100 rad/s). The ARX fit'
 taken out of the lines first and kept in the model (``impedance_plant``). Records without lines
 keep the ARX model with its Coulomb term.
 
-Each trained controller then runs against the model at the probe's 1 kHz with the runtime's timing:
-the iFIR at its own period on the mean of the samples since its last tick, its command held; the
-PID every tick (its gains are rate-free). The NRMSE is taken against y* = M_r(r) as the evaluation
-does.
+Each trained controller then runs against the model at the probe's 1 kHz with the runtime's law
+(``core/controllers/law.py``): the iFIR at its own period on the mean of the samples since its
+last tick, its command held; the PID every tick (its gains are rate-free). The NRMSE is taken
+against y* = M_r(r) as the evaluation does.
 
 These are models of the channels u -> y alone. A Cartesian record that carries its joint record is
 predicted on the arm itself (``core/prediction/arm_model.py``), whose joints stick and break away.
@@ -35,6 +35,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.linalg import expm
 
+from ifir_ros.core.controllers.law import VelocityLaw
 from ifir_ros.core.controllers.spec import make_controller
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.signals.excited_band import record_band
@@ -299,27 +300,28 @@ def _impedance_or_arx(data, arx):
     return impedance_plant(*fit, data.ts, friction_force=force, friction_speed=arx.friction_speed)
 
 
-def runtime_controller(spec, ts):
-    """(controller, every): ``spec`` as the runtime runs it against a model at period ``ts``.
+def model_law(spec, ts, size):
+    """(law, every): ``spec``'s `VelocityLaw` as the prediction runs it against a model of period ts.
 
     A PID runs every period (its gains are rate-free, so at ts); an iFIR every ``every`` periods,
-    its own period over ts, which must be a whole multiple.
+    its own period over ts, which must be a whole multiple. ``size`` is the length of one of the
+    model's measurements the law averages (nc channel outputs, or 7 joint velocities).
     """
     if spec.kind == 'pid':
-        return make_controller(replace(spec, ts=ts)), 1
+        return VelocityLaw(size, spec.nc, make_controller(replace(spec, ts=ts))), 1
     ratio = spec.ts / ts
     every = int(round(ratio))
     if every < 1 or abs(ratio - every) > 1e-9 * ratio:
         raise InputError('spec.ts', f'{spec.ts} s is not a whole multiple of the model period {ts} s')
-    return make_controller(spec), every
+    return VelocityLaw(size, spec.nc, make_controller(spec)), every
 
 
 def simulate_closed_loop(plant, spec, r):
     """Output of the loop e = r - y, u = C(e), plant ARX (after its correction), from rest.
 
-    The loop runs at the plant's period. A PID runs every tick (at plant.ts: its gains are
-    rate-free); an iFIR whose period is k plant periods runs every k-th tick on the mean of the k
-    outputs since its last tick, its command held in between, as the controller node does.
+    The loop runs at the plant's period with the runtime's `VelocityLaw`: a PID every tick (at
+    plant.ts: its gains are rate-free); an iFIR whose period is k plant periods every k-th tick on
+    the mean of the k outputs since its last tick, its command held in between.
 
     Parameters
     ----------
@@ -333,8 +335,8 @@ def simulate_closed_loop(plant, spec, r):
     y : (N, nc) ndarray, or None when the loop diverges.
     """
     r = np.asarray(r, float)
-    controller, every = runtime_controller(spec, plant.ts)
     n, nc = r.shape
+    law, every = model_law(spec, plant.ts, nc)
     na, nb = plant.na, plant.nb
     fir = plant.correction
     y_hist = np.zeros((na, nc))            # y(t-1), ..., y(t-na)
@@ -344,7 +346,7 @@ def simulate_closed_loop(plant, spec, r):
     taps = 0 if fir is None else len(fir)
     u_ring, slot = np.zeros((2 * taps, nc)), 0
     y = np.zeros((n, nc))
-    u, y_sum = np.zeros(nc), np.zeros(nc)
+    u = np.zeros(nc)
     limit = DIVERGENCE_FACTOR * max(float(np.max(np.abs(r))), 1e-12)
     friction, speed = plant.friction, plant.friction_speed
     for t in range(n):
@@ -353,11 +355,9 @@ def simulate_closed_loop(plant, spec, r):
             y[t] += friction @ np.tanh(y_hist[0] / speed)
         if not np.all(np.isfinite(y[t])) or np.max(np.abs(y[t])) > limit:
             return None
-        y_sum += y[t]
+        law.sample(y[t])
         if t % every == 0:
-            measured = y_sum / min(every, t + 1)
-            u = np.asarray(controller.step(r[t] - measured), float).reshape(nc)
-            y_sum[:] = 0.0
+            u, _ = law.step(r[t], law.end_period())
         if fir is None:
             x = u
         else:

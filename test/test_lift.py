@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ifir_ros.core.synthesis.lift import bump_values, fejer_bumps, lift_weights
+from ifir_ros.core.synthesis.lift import LiftRows, bump_values, fejer_bumps, lift_weights
 from ifir_ros.core.passivity.hermitian import fir_hermitian
 
 
@@ -44,11 +44,11 @@ def test_lift_weights_meet_every_row_at_least_cost():
     thetas = np.array([0.1, 0.5, 2.0])
     C = fejer_bumps(8, [3.0], [8])                       # a bump far from the rows, then uniform
     Q = np.diag([1.0, 1.0])
-    alpha = lift_weights(lam, thetas, 0.5, C, Q, np.zeros(2))
+    alpha = lift_weights(LiftRows(thetas, lam, 0.5), C, Q, np.zeros(2))
     b = bump_values(C, thetas)
     assert np.all(lam + b @ alpha >= 0.5 - 1e-9)
     assert alpha[1] == pytest.approx((0.5 + 1.0) / 2.0 - b[1, 0] * alpha[0] / 2.0, abs=1e-9)
     # Without the far bump the answer is the closed form alpha = (level - min lam) / 2.
-    alpha_u = lift_weights(lam, thetas, 0.5, C[-1:], Q[:1, :1], np.zeros(1))
+    alpha_u = lift_weights(LiftRows(thetas, lam, 0.5), C[-1:], Q[:1, :1], np.zeros(1))
     assert alpha_u[0] == pytest.approx(0.75, abs=1e-9)
     assert 0.5 * alpha @ Q @ alpha <= 0.5 * alpha_u @ Q[:1, :1] @ alpha_u + 1e-12

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from ifir_ros.core.synthesis.lmi_solver import solve_lmi_qp
+from ifir_ros.core.synthesis.lmi_solver import IpmSettings, LmiProblem, solve_lmi_qp
 from ifir_ros.core.synthesis.lmi_map import Theorem1Map
 from ifir_ros.core.passivity.hermitian import direct_hermitian
 from ifir_ros.core.synthesis.passive_ifir import unpack_theta
@@ -89,7 +89,7 @@ def test_ipm_reaches_clarabel_optimum_on_small_mimo_problem():
     lb = np.full(nv, -np.inf)
     ub = np.full(nv, np.inf)
     lb[:op.nh], ub[:op.nh] = -2.0, 2.0
-    res = solve_lmi_qp(P, q, E, op, lb, ub, tol=1e-8)
+    res = solve_lmi_qp(LmiProblem(P, q, E, op, lb, ub), IpmSettings(tol=1e-8))
     assert res.status == 'optimal', res.status
     A_psd, b_psd = _svec_hermitian_rows(op, op.C)
     box = np.eye(nv)[:op.nh]

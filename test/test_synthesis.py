@@ -391,9 +391,9 @@ def test_auto_goes_on_with_the_exchange_method_when_the_interior_point_method_fa
     monkeypatch.setattr(exchange, '_SWITCH_ROWS', 20)
     calls = []
 
-    def failing_ipm(P, q, E, lmi, lb, ub, **kw):
+    def failing_ipm(problem, settings, x0=None):
         calls.append(1)
-        return IpmResult(x=np.zeros(len(q)), status='numerical_error: forced', iterations=1,
+        return IpmResult(x=np.zeros(len(problem.q)), status='numerical_error: forced', iterations=1,
                          gap=np.inf, primal_residual=np.inf, dual_residual=np.inf, Z=None)
     monkeypatch.setattr(ipm_rounds, 'solve_lmi_qp', failing_ipm)
     g = mimo_gram(nc=3, m=40, n=4000, seed=4)

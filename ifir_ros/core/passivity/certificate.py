@@ -184,8 +184,28 @@ def certify_detail(H, Gamma, grid=2 ** 16, max_depth=_SUBDIVIDE_DEPTH):
                        theta_min=float(theta[i_min]))
     return cert, failing
 
-def _pair_bounds(FA, dFA, lamA, FB, dFB, lamB, delta, L2, target):
-    """Second-order lower bound on each interval [a, b] of width ``delta`` (see interval_bound).
+@dataclass(frozen=True)
+class _PointValues:
+    """F, F' and a lower bound of lambda_min F at a set of angles (the ends of intervals).
+
+    Attributes
+    ----------
+    F, dF : (r, nc, nc) ndarray.
+    lam : (r,) ndarray. A lower bound of lambda_min F (:func:`lam_min_lower`).
+    """
+
+    F: np.ndarray
+    dF: np.ndarray
+    lam: np.ndarray
+
+    def at(self, idx):
+        """The values at the angles ``idx`` (an index array or a slice)."""
+        return _PointValues(self.F[idx], self.dF[idx], self.lam[idx])
+
+
+def _pair_bounds(left, right, delta, L2, target):
+    """Second-order lower bound on each interval [a, b] of width ``delta`` (see interval_bound),
+    from the :class:`_PointValues` at its left ends a and its right ends b.
 
     The tangent end values lambda_min(F_a + delta/2 F'_a) and lambda_min(F_b - delta/2 F'_b) are
     bounded cheaply by Weyl (lambda_min F - delta/2 ||F'||_F) and computed exactly only where the
@@ -193,12 +213,12 @@ def _pair_bounds(FA, dFA, lamA, FB, dFB, lamB, delta, L2, target):
     """
     half = 0.5 * delta
     rem = L2 * delta ** 2 / 8.0
-    low = np.minimum(lamA, lamB)
-    for Fx, dFx, lamx, d in ((FA, dFA, lamA, half), (FB, dFB, lamB, -half)):
-        ends = lamx - half * np.sqrt(np.sum(np.abs(dFx) ** 2, axis=(1, 2)))
+    low = np.minimum(left.lam, right.lam)
+    for end, d in ((left, half), (right, -half)):
+        ends = end.lam - half * np.sqrt(np.sum(np.abs(end.dF) ** 2, axis=(1, 2)))
         need = np.flatnonzero(ends - rem < target)
         if len(need):
-            ends[need] = lam_min_lower(Fx[need] + d * dFx[need])
+            ends[need] = lam_min_lower(end.F[need] + d * end.dF[need])
         low = np.minimum(low, ends)
     return low - rem
 
@@ -214,10 +234,10 @@ def _subdivided_bound(H, theta, F, dF, target, max_depth):
     k = np.arange(m, dtype=float)
     L2 = 2.0 * np.sum(k ** 2 * _coef_norms(H))
     delta = theta[1] - theta[0]
-    lam = lam_min_lower(F)
+    grid = _PointValues(F, dF, lam_min_lower(F))
     fp_grid = _roundoff_allowance(H, delta, len(theta))
     fp_direct = _direct_allowance(H)
-    b = _pair_bounds(F[:-1], dF[:-1], lam[:-1], F[1:], dF[1:], lam[1:], delta, L2, target + fp_grid)
+    b = _pair_bounds(grid.at(slice(None, -1)), grid.at(slice(1, None)), delta, L2, target + fp_grid)
     b -= fp_grid
     left = theta[:-1]
     leaves, failing = [], []
@@ -232,10 +252,9 @@ def _subdivided_bound(H, theta, F, dF, target, max_depth):
         delta /= _SUBDIVIDE
         pts = (a0[:, None] + delta * np.arange(_SUBDIVIDE + 1)[None, :]).ravel()
         Fp, dFp = direct_hermitian(H, pts)
-        lp = lam_min_lower(Fp)
+        sub = _PointValues(Fp, dFp, lam_min_lower(Fp))
         i0 = (np.arange(len(bad))[:, None] * (_SUBDIVIDE + 1) + np.arange(_SUBDIVIDE)[None, :]).ravel()
-        child = _pair_bounds(Fp[i0], dFp[i0], lp[i0], Fp[i0 + 1], dFp[i0 + 1], lp[i0 + 1], delta, L2,
-                             target + fp_direct) - fp_direct
+        child = _pair_bounds(sub.at(i0), sub.at(i0 + 1), delta, L2, target + fp_direct) - fp_direct
         child = child.reshape(len(bad), _SUBDIVIDE)
         # A parent whose own bound beats all its children's stays a leaf with its own bound.
         keep = parent >= child.min(axis=1)

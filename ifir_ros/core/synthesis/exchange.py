@@ -12,7 +12,7 @@ Two engines solve the rounds: :class:`_PrimalEngine`, one full QP per round on a
 :class:`_DualEngine` (the default), which factors blockdiag(R) once and lets DAQP solve the small
 dual over the working set, dropping rows idle for ``prune_rounds`` solves. With ``method='auto'``
 a MIMO problem whose working set grows large is handed to the interior-point rounds
-(:func:`~.ipm_rounds.solve_interior_point`), whose cost per iteration does not grow with the rows.
+(:func:`~.interior_point.solve_interior_point`), whose cost per iteration does not grow with the rows.
 """
 import time
 from dataclasses import replace
@@ -23,7 +23,8 @@ import scipy.linalg as sla
 from ifir_ros.core.passivity.hermitian import direct_hermitian, fir_hermitian, lam_min, local_minima
 from ifir_ros.core.synthesis.interior_point import solve_interior_point
 from ifir_ros.core.synthesis.qp import QP, solve_qp
-from ifir_ros.core.synthesis.qp_layout import VIOLATION_FRACTION, Layout, certify_projected, cholesky_jittered, wrap_result
+from ifir_ros.core.synthesis.qp_layout import (VIOLATION_FRACTION, Layout, MethodEnd, certify_projected,
+                                              cholesky_jittered, wrap_result)
 from ifir_ros.core.passivity.spectral import coefficient_scale, find_dips, search_intervals
 
 __all__ = ['solve_exchange']
@@ -341,4 +342,5 @@ def solve_exchange(gram, R, options):
                                solver=f'auto: {options.solver}/dual, then {res.solver}')
     else:
         state.status = f'not_certified: no certificate after {options.max_rounds} rounds'
-    return wrap_result(gram, lay, options, x, cert, state.status, rounds, engine.n_constraints, timings, method)
+    end = MethodEnd(x, cert, state.status, rounds, engine.n_constraints, f'{options.solver}/{method}')
+    return wrap_result(gram, lay, options, end, timings)

@@ -1,6 +1,6 @@
 """Interior-point rounds: Theorem 1's sampled LMIs solved exactly, then certified, lifted or repaired.
 
-Each round solves the QP with F(theta_b) >= level_b I as exact Hermitian cones (:mod:`.lmi_ipm`
+Each round solves the QP with F(theta_b) >= level_b I as exact Hermitian cones (:mod:`.lmi_solver`
 with the structured operator of :mod:`.lmi_map`), starting from the angles of :func:`lmi_angles`.
 Between its LMIs the optimum can dip below eps (it pins F at the LMIs, and F falls between them by
 up to L2 h^2 / 8). The round's solution is then, in this order (:func:`assess`):
@@ -19,10 +19,11 @@ import numpy as np
 import scipy.linalg as sla
 
 from ifir_ros.core.passivity.hermitian import direct_hermitian, lam_min, local_minima, min_eig_grid
-from ifir_ros.core.synthesis.lift import fejer_bumps, lift_weights
-from ifir_ros.core.synthesis.lmi_solver import solve_lmi_qp
+from ifir_ros.core.synthesis.lift import LiftRows, fejer_bumps, lift_weights
+from ifir_ros.core.synthesis.lmi_solver import IpmSettings, LmiProblem, solve_lmi_qp
 from ifir_ros.core.synthesis.lmi_map import Theorem1Map
-from ifir_ros.core.synthesis.qp_layout import VIOLATION_FRACTION, certify_projected, cholesky_jittered, project_feasible, wrap_result
+from ifir_ros.core.synthesis.qp_layout import (VIOLATION_FRACTION, MethodEnd, certify_projected, cholesky_jittered,
+                                              project_feasible, wrap_result)
 from ifir_ros.core.passivity.spectral import coefficient_scale, find_dips, inter_grid_fall, power_of_two_at_least, sample_violations, search_intervals
 from ifir_ros.core.synthesis.types import pack_theta
 
@@ -37,7 +38,7 @@ _LIFT_ROWS = 8192             # lift QP rows at most (angles below eps on the ce
 
 
 def solve_interior_point(gram, R, lay, options):
-    """Theorem 1's sampled LMIs solved as exact 3x3 cones by the interior-point method (:mod:`.lmi_ipm`).
+    """Theorem 1's sampled LMIs solved as exact 3x3 cones by the interior-point method (:mod:`.lmi_solver`).
 
     The LMIs start at :func:`lmi_angles`. An exchange method that hands over passes neither its
     cut angles (extra blocks cost every iteration and the IPM's own grid already covers them) nor
@@ -61,14 +62,14 @@ def solve_interior_point(gram, R, lay, options):
     angles, grids = lmi_angles(lay.m, options)
     op = Theorem1Map(lay.m, lay.nc, angles, np.full(len(angles), options.eps), grids)
     perm = op.perm                                                   # x_layout[perm] = x_op
-    P, q, E, lb, ub, scale, x_free = _operator_order_problem(gram, R, lay, perm)
+    problem, scale, x_free = _operator_order_problem(gram, R, lay, op)
+    settings = IpmSettings(tol=max(options.tol, _IPM_FEAS_TOL), gap_tol=_IPM_GAP_TOL)
     timings['solve'] += time.perf_counter() - t0
     status = 'not_certified'
     x, cert, rounds, lower, lifted = None, None, 0, np.nan, False
     for rounds in range(1, min(options.max_rounds, _IPM_ROUNDS) + 1):
         t0 = time.perf_counter()
-        res = solve_lmi_qp(P, q, E, op, lb, ub, tol=max(options.tol, _IPM_FEAS_TOL), gap_tol=_IPM_GAP_TOL,
-                           x0=x_free)
+        res = solve_lmi_qp(problem, settings, x0=x_free)
         timings['solve'] += time.perf_counter() - t0
         if not res.ok:
             status = f'solver_failed: {res.status}'
@@ -97,19 +98,22 @@ def solve_interior_point(gram, R, lay, options):
                             f'angle left to add')
             break
         op = op.extended(angles, levels)
+        problem = replace(problem, lmi=op)
     else:
         status = f'not_certified: no certificate after {rounds} interior-point solves'
     n_rows = (op.n_blocks - 1) * lay.nc + int(np.sum(np.isfinite(lay.lb)) + np.sum(np.isfinite(lay.ub)))
-    out = wrap_result(gram, lay, options, x, cert, status, rounds, n_rows, timings, 'ipm')
+    out = wrap_result(gram, lay, options, MethodEnd(x, cert, status, rounds, n_rows, 'ipm'), timings)
     return replace(out, lower_bound=float(lower), solver='ipm + lift' if lifted else out.solver)
 
 
-def _operator_order_problem(gram, R, lay, perm):
-    """The QP's data in the LMI operator's variable order, the cost scaled to unit mean curvature.
+def _operator_order_problem(gram, R, lay, op):
+    """The QP with the LMIs of ``op``, in the operator's variable order, the cost scaled to unit
+    mean curvature.
 
     The scaling puts the IPM's starting point and tolerances on the scale of F (the solution does
-    not change). Returns P, q, E, lb, ub, the scale, and the unconstrained fit (the IPM's start).
+    not change). Returns the LmiProblem, the scale, and the unconstrained fit (the IPM's start).
     """
+    perm = op.perm
     scale = max(float(np.trace(R)) / len(R), 1e-300)
     # blockdiag(R, ..., R) in the operator's order (k, i, j), Gamma as k = m: delta_ia R[(k, j), (l, b)]
     R4 = (R / scale).reshape(lay.m + 1, lay.nc, lay.m + 1, lay.nc)
@@ -120,7 +124,7 @@ def _operator_order_problem(gram, R, lay, perm):
     q = -gram.b.ravel()[perm] / scale
     L = cholesky_jittered(R)                        # the unconstrained fit, block by block
     x_free = sla.cho_solve((L, True), gram.b.T, check_finite=False).T.ravel()[perm]
-    return P, q, lay.E[:, perm], lay.lb[perm], lay.ub[perm], scale, x_free
+    return LmiProblem(P, q, lay.E[:, perm], op, lay.lb[perm], lay.ub[perm]), scale, x_free
 
 
 def lmi_angles(m, options):
@@ -155,6 +159,24 @@ class Outcome(enum.Enum):
 
 
 @dataclass(frozen=True)
+class _Projected:
+    """An interior-point solution projected onto the box and Gamma >= 0 (:func:`project_feasible`),
+    with lambda_min F of its FIR part on the certificate's grid.
+
+    Attributes
+    ----------
+    H : (m, nc, nc) ndarray. Gamma : (nc, nc) ndarray.
+    theta : (n + 1,) ndarray [rad]. The certificate's grid on [0, pi].
+    lam : (n + 1,) ndarray. lambda_min F(theta).
+    """
+
+    H: np.ndarray
+    Gamma: np.ndarray
+    theta: np.ndarray
+    lam: np.ndarray
+
+
+@dataclass(frozen=True)
 class _Verdict:
     """A controller's certificate, its failing angles and Theorem 1's samples it violates."""
 
@@ -182,15 +204,15 @@ def assess(gram, lay, x, options, timings, max_cost):
     """
     t0 = time.perf_counter()
     H, G = project_feasible(lay, x)
-    th, lam = min_eig_grid(H, options.certificate_grid)
+    projected = _Projected(H, G, *min_eig_grid(H, options.certificate_grid))
     timings['cuts'] += time.perf_counter() - t0
     verdict = None
-    if lam.min() >= 0.0:                     # below 0 on the grid the certificate fails for sure
+    if projected.lam.min() >= 0.0:           # below 0 on the grid the certificate fails for sure
         verdict = _verdict(lay, x, options, timings)
         if verdict.ok:
             return Outcome.CERTIFIED, x, verdict
     if options.lift_gap > 0:
-        x_lift = _lifted(gram, lay, H, G, th, lam, options, timings, max_cost)
+        x_lift = _lifted(gram, lay, projected, options, timings, max_cost)
         if x_lift is not None:
             lifted = _verdict(lay, x_lift, options, timings)
             if lifted.ok:
@@ -198,21 +220,21 @@ def assess(gram, lay, x, options, timings, max_cost):
     return Outcome.REPAIR, x, verdict or _verdict(lay, x, options, timings)
 
 
-def _lifted(gram, lay, H, G, th, lam, options, timings, max_cost):
-    """The controller (H, G) with its dips lifted by Fejer bumps (:mod:`.lift`), as a layout x, if
-    that costs at most max_cost; else None (also when nothing needs lifting).
+def _lifted(gram, lay, projected, options, timings, max_cost):
+    """The :class:`_Projected` controller with its dips lifted by Fejer bumps (:mod:`.lift`), as a
+    layout x, if that costs at most max_cost; else None (also when nothing needs lifting).
 
-    ``th``, ``lam``: lambda_min F of H on the certificate's grid. The bumps sit at the rows'
-    local minima and the violated samples (:func:`_lift_rows`), with widths m, m/2, m/4, m/8,
-    and a uniform lift; they go on the diagonal of H_k within its box bounds.
+    The bumps sit at the rows' local minima and the violated samples (:func:`_lift_rows`), with
+    widths m, m/2, m/4, m/8, and a uniform lift; they go on the diagonal of H_k within its box
+    bounds.
     """
     t0 = time.perf_counter()
-    rows, levels, lam_rows, centres = _lift_rows(H, th, lam, options)
+    rows, centres = _lift_rows(projected, options)
     out = None
-    if len(rows):
+    if len(rows.thetas):
         widths = sorted({n for n in (lay.m, lay.m // 2, lay.m // 4, lay.m // 8) if n >= 2})
         C = fejer_bumps(lay.m, centres, widths)
-        theta = pack_theta(H, G)
+        theta = pack_theta(projected.H, projected.Gamma)
         # Delta theta_i = C' alpha at the diagonal entries H_k[i, i]: positions k nc + i of theta_i.
         idx = [np.arange(lay.m) * lay.nc + i for i in range(lay.nc)]
         Q = sum(C @ gram.R[np.ix_(j, j)] @ C.T for j in idx) * (2.0 / gram.n)
@@ -221,7 +243,7 @@ def _lifted(gram, lay, H, G, th, lam, options, timings, max_cost):
         diag = np.array([theta[i, j] for i, j in enumerate(idx)])
         lb = np.array([lay.lb[i * lay.p + j] for i, j in enumerate(idx)])
         ub = np.array([lay.ub[i * lay.p + j] for i, j in enumerate(idx)])
-        alpha = lift_weights(lam_rows, rows, levels, C, Q, f, tol=options.tol,
+        alpha = lift_weights(rows, C, Q, f, tol=options.tol,
                              coef_bounds=(np.max(lb - diag, axis=0), np.min(ub - diag, axis=0)))
         if alpha is not None:
             lifted = theta.copy()
@@ -233,8 +255,8 @@ def _lifted(gram, lay, H, G, th, lam, options, timings, max_cost):
     return out
 
 
-def _lift_rows(H, th, lam, options):
-    """Rows of the lift QP: (angles, levels, lambda_min F there, bump centres).
+def _lift_rows(projected, options):
+    """Rows of the lift QP (:class:`~.lift.LiftRows`) and the bump centres, for a :class:`_Projected`.
 
     The certificate-grid angles below eps (1 - VIOLATION_FRACTION), to reach eps plus the most
     F can fall between two grid angles (so that the certificate, which bounds F between them,
@@ -243,6 +265,7 @@ def _lift_rows(H, th, lam, options):
     certificate decides there, and lifting it would cost without need. Bumps are centred at
     the local minima below that threshold, the deepest first, then at the samples.
     """
+    H, th, lam = projected.H, projected.theta, projected.lam
     low = options.eps * (1.0 - VIOLATION_FRACTION)
     below = np.flatnonzero(lam < low)
     minima = local_minima(th, lam)
@@ -254,9 +277,9 @@ def _lift_rows(H, th, lam, options):
     cap = options.max_cuts_per_round
     centres = th[minima[np.argsort(lam[minima], kind='stable')][:cap]]
     centres = np.concatenate([centres, samples[:max(0, cap - len(centres))]])
-    return (np.concatenate([th[below], samples]),
-            np.concatenate([np.full(len(below), level), np.full(len(samples), options.eps)]),
-            np.concatenate([lam[below], lam_samples]), centres)
+    rows = LiftRows(thetas=np.concatenate([th[below], samples]), lam=np.concatenate([lam[below], lam_samples]),
+                    level=np.concatenate([np.full(len(below), level), np.full(len(samples), options.eps)]))
+    return rows, centres
 
 
 def _repair_lmis(H, failing, have, options, n_search, tol_f):

@@ -14,14 +14,32 @@ level on a dense grid at the least increase of a quadratic cost is a small QP in
 rows that are exact (no linearisation of the eigenvalue), one per grid angle below the level.
 
 The FIR's order m bounds the narrowest bump (N <= m: main lobe +-2 pi / m). The synthesis uses
-this after a failed certificate (:mod:`.synthesis`): it costs one QP with tens of variables,
+this after a failed certificate (:mod:`.interior_point`): it costs one QP with tens of variables,
 where removing the same dips with more LMIs costs a further interior-point solve.
 """
+from dataclasses import dataclass
+
 import numpy as np
 
 from ifir_ros.core.synthesis.qp import QP, solve_qp
 
-__all__ = ['fejer_bumps', 'bump_values', 'lift_weights']
+__all__ = ['LiftRows', 'fejer_bumps', 'bump_values', 'lift_weights']
+
+
+@dataclass(frozen=True)
+class LiftRows:
+    """The rows of a lift QP: angles where lambda_min F must reach a level.
+
+    Attributes
+    ----------
+    thetas : (r,) ndarray [rad]. The angles (only those below their level need be given).
+    lam : (r,) ndarray. lambda_min F at ``thetas``.
+    level : float or (r,) ndarray. The level each angle must reach.
+    """
+
+    thetas: np.ndarray
+    lam: np.ndarray
+    level: object
 
 
 def fejer_bumps(m, centres, widths):
@@ -56,36 +74,36 @@ def bump_values(C, thetas):
     return 2.0 * np.cos(np.outer(np.asarray(thetas, float), np.arange(m))) @ C.T
 
 
-def lift_weights(lam, thetas, level, C, Q, f, coef_bounds=None, solver='daqp', tol=1e-9):
+def lift_weights(rows, C, Q, f, coef_bounds=None, tol=1e-9):
     """Weights alpha >= 0 minimising 0.5 alpha'Q alpha + f'alpha subject to
-    lam_j + sum_i alpha_i b_i(theta_j) >= level at every angle theta_j given
+    lam_j + sum_i alpha_i b_i(theta_j) >= level_j at every row j of ``rows``
     (and lo_k <= (C' alpha)_k <= hi_k where ``coef_bounds`` = (lo, hi) is given).
 
     Parameters
     ----------
-    lam : (r,) ndarray. lambda_min F at ``thetas`` (only angles below ``level`` need be given).
-    thetas : (r,) ndarray [rad].
-    level : float or (r,) ndarray. The level each angle must reach.
+    rows : LiftRows. Angles theta_j, lambda_min F there, and the levels to reach.
     C : (nb, m) ndarray. Bump coefficients (:func:`fejer_bumps`).
     Q, f : (nb, nb), (nb,) ndarray. The cost's quadratic model in alpha (Q positive definite).
     coef_bounds : ((m,), (m,)) ndarray, optional. Room for the added coefficients c_k (the
         controller's box bounds less its own diagonal entries); +-inf where there is none.
+    tol : float. DAQP's tolerance.
 
     Returns
     -------
     alpha : (nb,) ndarray, or None if the QP solver failed.
     """
-    B = bump_values(C, thetas)
+    lam = rows.lam
+    B = bump_values(C, rows.thetas)
     nb = len(C)
     # Bumps at nearby centres are nearly collinear: a relative ridge keeps Q definite for DAQP.
     Q = Q + 1e-10 * max(float(np.trace(Q)) / nb, 1e-300) * np.eye(nb)
-    A, lo, hi = B, level - np.asarray(lam, float), np.full(len(lam), np.inf)
+    A, lo, hi = B, rows.level - np.asarray(lam, float), np.full(len(lam), np.inf)
     if coef_bounds is not None:
         clo, chi = (np.asarray(v, float) for v in coef_bounds)
-        rows = np.flatnonzero(np.isfinite(clo) | np.isfinite(chi))
-        A, lo, hi = np.vstack([A, C.T[rows]]), np.concatenate([lo, clo[rows]]), np.concatenate([hi, chi[rows]])
+        room = np.flatnonzero(np.isfinite(clo) | np.isfinite(chi))
+        A, lo, hi = np.vstack([A, C.T[room]]), np.concatenate([lo, clo[room]]), np.concatenate([hi, chi[room]])
     qp = QP(Q, f, A, lo, hi, np.zeros(nb), np.full(nb, np.inf))
-    res = solve_qp(qp, solver, tol=tol)
+    res = solve_qp(qp, 'daqp', tol=tol)
     if not res.ok:
         return None
     return np.maximum(res.x, 0.0)

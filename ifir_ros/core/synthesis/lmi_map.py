@@ -6,7 +6,7 @@ theta_i = [H_0[i, :], ..., H_{m-1}[i, :], Gamma[i, :]] (DESIGN.md), the operator
     x -> ( sym(Gamma) ;  F(theta_q) = sum_k H_k e^{-jk theta_q} + H_k' e^{jk theta_q} ,  q = 0..na-1 )
 
 into 1 + na Hermitian nc x nc blocks (Gamma first, so that angles added later append blocks).
-The interior-point method (:mod:`.lmi_ipm`) needs the matrix of x -> A*(T A(x) T) every
+The interior-point method (:mod:`.lmi_solver`) needs the matrix of x -> A*(T A(x) T) every
 iteration. Entry ((k, i, j), (l, a, b)) of its F part is
 
     2 Re sum_q [ e^{-j(k+l) theta_q} T_bi T_ja  +  e^{-j(k-l) theta_q} T_ai T_jb ]   (T = T_q),
@@ -23,7 +23,7 @@ __all__ = ['Theorem1Map']
 
 
 class Theorem1Map:
-    """The operator of the module docstring (protocol of :func:`.lmi_ipm.solve_lmi_qp`).
+    """The operator of the module docstring (protocol of :func:`.lmi_solver.solve_lmi_qp`).
 
     It works in its own variable order, x_op = [vec H_0, ..., vec H_{m-1}, vec Gamma] (each
     nc x nc block row-major), in which the Hankel and Toeplitz parts are strided views of two

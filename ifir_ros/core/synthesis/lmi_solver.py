@@ -32,13 +32,59 @@ from threadpoolctl import ThreadpoolController
 
 from ifir_ros.core.passivity.hermitian import lam_min_3x3
 
-__all__ = ['IpmResult', 'solve_lmi_qp']
+__all__ = ['LmiProblem', 'IpmSettings', 'IpmResult', 'solve_lmi_qp']
 
 _STEP_FRACTION = 0.99     # of the distance to the cone boundary
 _MIN_STEP = 1e-6          # a shorter step means round-off has taken over
 _ACCEPT = 1e2             # the best iterate within this x the tolerances counts as 'optimal_inaccurate'
 _JITTER = 1e-13           # relative diagonal regularisation of K (its trace / nv)
 _THREADED_FACTOR = 1024   # K of at least this order is factored on two BLAS threads (see _Kkt)
+
+
+@dataclass(frozen=True)
+class LmiProblem:
+    """The problem of the module docstring.
+
+    Attributes
+    ----------
+    P : (nv, nv) ndarray. Symmetric positive semidefinite, best scaled to O(1) curvature.
+    q : (nv,) ndarray.
+    E : (ne, nv) array_like. Equality rows (E x = 0); ne may be 0. Stored as a float (ne, nv) array.
+    lmi : operator (see the module docstring), with right-hand sides ``lmi.C`` (nb, n, n).
+    lb, ub : (nv,) array_like. Simple bounds (+-inf where absent). Stored as float arrays.
+    """
+
+    P: np.ndarray
+    q: np.ndarray
+    E: np.ndarray
+    lmi: object
+    lb: np.ndarray
+    ub: np.ndarray
+
+    def __post_init__(self):
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
+        set_('E', np.asarray(self.E, float).reshape(-1, len(self.q)))
+        set_('lb', np.asarray(self.lb, float))
+        set_('ub', np.asarray(self.ub, float))
+
+
+@dataclass(frozen=True)
+class IpmSettings:
+    """When :func:`solve_lmi_qp` stops, and where it starts.
+
+    Attributes
+    ----------
+    tol : float. Relative primal and dual residuals at which the iterate is optimal.
+    gap_tol : float. Relative duality gap at which it is optimal: the cost's relative accuracy
+        (the LMIs hold strictly at every iterate, up to the primal residual).
+    max_iter : int. Iterations at most.
+    mu0 : float. Complementarity of the (centred) starting point.
+    """
+
+    tol: float = 1e-8
+    gap_tol: float = 1e-6
+    max_iter: int = 60
+    mu0: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -80,6 +126,49 @@ def _ct(X):
 def _inner(X, Y):
     """Sum over blocks of Re tr(X Y) for Hermitian X, Y."""
     return float(np.sum(np.real(X * np.swapaxes(Y, -1, -2))))
+
+
+@dataclass(frozen=True)
+class _Iterate:
+    """A primal-dual point of the module docstring's problem.
+
+    Attributes
+    ----------
+    x : (nv,) ndarray. Primal variables.
+    nu : (ne,) ndarray. Multipliers of E x = 0.
+    S, Z : (nb, n, n) ndarray. LMI slacks A(x) - C and their multipliers (Hermitian PD).
+    s, z : (nl,) ndarray. Slacks of the finite simple bounds and their multipliers (> 0).
+    """
+
+    x: np.ndarray
+    nu: np.ndarray
+    S: np.ndarray
+    Z: np.ndarray
+    s: np.ndarray
+    z: np.ndarray
+
+    def moved(self, d, a):
+        """The point a step of length ``a`` along the :class:`_Direction` ``d`` away (S, Z kept Hermitian)."""
+        return _Iterate(x=self.x + a * d.dx, nu=self.nu + a * d.dnu, S=_herm(self.S + a * d.lmi.dS),
+                        Z=_herm(self.Z + a * d.lmi.dZ), s=self.s + a * d.ds, z=self.z + a * d.dz)
+
+
+@dataclass(frozen=True)
+class _Residuals:
+    """Residuals of the KKT conditions at an :class:`_Iterate`.
+
+    Attributes
+    ----------
+    rd : (nv,) ndarray. Dual: P x + q + E' nu - A*(Z) - G'z.
+    re : (ne,) ndarray. Equality rows: E x.
+    rpM : (nb, n, n) ndarray. LMIs: A(x) - S - C.
+    rpl : (nl,) ndarray. Simple bounds: G x - s - h.
+    """
+
+    rd: np.ndarray
+    re: np.ndarray
+    rpM: np.ndarray
+    rpl: np.ndarray
 
 
 class _Linear:
@@ -195,21 +284,13 @@ class _Kkt:
         return sla.solve_triangular(self.U, w, lower=False, check_finite=False), dnu
 
 
-def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=1.0, x0=None):
+def solve_lmi_qp(problem, settings=IpmSettings(), x0=None):
     """Solve the problem of the module docstring.
 
     Parameters
     ----------
-    P : (nv, nv) ndarray. Symmetric positive semidefinite, best scaled to O(1) curvature.
-    q : (nv,) ndarray.
-    E : (ne, nv) ndarray. Equality rows (E x = 0); ne may be 0.
-    lmi : operator (see the module docstring), with right-hand sides ``lmi.C`` (nb, n, n).
-    lb, ub : (nv,) ndarray. Simple bounds (+-inf where absent).
-    tol : float. Relative primal and dual residuals at which the iterate is optimal.
-    gap_tol : float. Relative duality gap at which it is optimal: the cost's relative accuracy
-        (the LMIs hold strictly at every iterate, up to the primal residual).
-    max_iter : int.
-    mu0 : float. Complementarity of the (centred) starting point.
+    problem : LmiProblem.
+    settings : IpmSettings, optional.
     x0 : (nv,) ndarray, optional. Primal start; by default the minimiser of the cost on E x = 0
         (a caller that knows P's structure can supply it for less than a dense factorisation).
 
@@ -217,13 +298,13 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
     -------
     IpmResult
     """
+    P, q, E, lmi = problem.P, problem.q, problem.E, problem.lmi
     nv = len(q)
-    E = np.asarray(E, float).reshape(-1, nv)
-    lin = _Linear(np.asarray(lb, float), np.asarray(ub, float), nv)
+    lin = _Linear(problem.lb, problem.ub, nv)
     n = lmi.size
     eye = np.eye(n)
     q_norm = max(1.0, float(np.linalg.norm(q)))
-    x, nu, S, Z, s, z = _initial_point(P, q, E, lmi, lin, eye, mu0, x0)
+    pt = _initial_point(problem, lin, settings.mu0, x0)
     threads = _factor_threads(nv)
     status, it = 'max_iterations', 0
     gap, pres, dres = np.inf, np.inf, np.inf
@@ -231,17 +312,17 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
     C = lmi.C
     degree = lmi.n_blocks * n + len(lin.h)
     data_norm = max(1.0, np.sqrt(np.sum(np.abs(C) ** 2) + lin.h @ lin.h))
-    for it in range(1, max_iter + 1):
+    for it in range(1, settings.max_iter + 1):
+        x, S, Z, s, z = pt.x, pt.S, pt.Z, pt.s, pt.z
         Px = P @ x
-        rd = Px + q + E.T @ nu - lmi.adjoint(Z) - lin.adjoint(z)
-        re = E @ x
-        rpM = lmi.apply(x) - S - C
-        rpl = lin.apply(x) - s - lin.h
+        res = _Residuals(rd=Px + q + E.T @ pt.nu - lmi.adjoint(Z) - lin.adjoint(z), re=E @ x,
+                         rpM=lmi.apply(x) - S - C, rpl=lin.apply(x) - s - lin.h)
         gap = _inner(S, Z) + float(s @ z)
         pcost = 0.5 * x @ Px + q @ x
-        pres = np.sqrt(np.sum(np.abs(rpM) ** 2) + rpl @ rpl + re @ re) / data_norm
-        dres = float(np.linalg.norm(rd)) / q_norm
-        measure = max(pres / tol, dres / tol, gap / max(1.0, abs(pcost)) / gap_tol)   # <= 1: optimal
+        pres = np.sqrt(np.sum(np.abs(res.rpM) ** 2) + res.rpl @ res.rpl + res.re @ res.re) / data_norm
+        dres = float(np.linalg.norm(res.rd)) / q_norm
+        measure = max(pres / settings.tol, dres / settings.tol,
+                      gap / max(1.0, abs(pcost)) / settings.gap_tol)                  # <= 1: optimal
         if best is None or measure < best[0]:
             best = (measure, x, Z, gap, pres, dres)
         if measure <= 1.0:
@@ -253,14 +334,12 @@ def solve_lmi_qp(P, q, E, lmi, lb, ub, tol=1e-8, gap_tol=1e-6, max_iter=60, mu0=
         except np.linalg.LinAlgError as exc:
             status = f'numerical_error: {exc}'
             break
-        step = _Step(lmi, lin, sc, kkt, rd, re, rpM, rpl, S, Z, s, z)
-        d, a = step.mehrotra(gap / degree, degree, eye)
+        d, a = _Step(lmi, lin, sc, kkt, res, pt).mehrotra(gap / degree, degree, eye)
         if a < _MIN_STEP:
             status = f'numerical_error: step {a:.2g}'
             break
-        x, nu = x + a * d.dx, nu + a * d.dnu
-        S, Z = _herm(S + a * d.dS), _herm(Z + a * d.dZ)
-        s, z = s + a * d.ds, z + a * d.dz
+        pt = pt.moved(d, a)
+    x, Z = pt.x, pt.Z
     if status != 'optimal' and best is not None and best[0] <= _ACCEPT:
         status = 'optimal_inaccurate'      # round-off ended the iterations just short of tol
     if status != 'optimal' and best is not None:
@@ -284,27 +363,61 @@ def _factor_threads(nv):
     return lambda: controller.limit(limits=2, user_api='blas')
 
 
-class _Direction:
-    """A Newton direction: dx, dnu, dS and ds, dz, with dS and dZ also in the scaled space
-    (r^-1 dS r^-H, r^H dZ r), where step lengths and the corrector are computed; the unscaled dZ,
-    needed only for the step taken, is formed on demand."""
+@dataclass(frozen=True)
+class _LmiDirection:
+    """The LMI blocks' part of a Newton direction.
 
-    def __init__(self, dx, dnu, dS, dS_s, dZ_s, ds, dz, dZ_from):
-        self.dx, self.dnu, self.dS, self.dS_s, self.dZ_s, self.ds, self.dz = dx, dnu, dS, dS_s, dZ_s, ds, dz
-        self._dZ_from = dZ_from
+    Step lengths and the corrector are computed in the scaled space (r^-1 dS r^-H, r^H dZ r);
+    the unscaled dZ, needed only for the step taken, is formed on demand.
+
+    Attributes
+    ----------
+    dS : (nb, n, n) ndarray. Direction of S.
+    dS_s, dZ_s : (nb, n, n) ndarray. dS and dZ scaled.
+    dZ_from : callable. Returns the unscaled dZ (:attr:`dZ`).
+    """
+
+    dS: np.ndarray
+    dS_s: np.ndarray
+    dZ_s: np.ndarray
+    dZ_from: object
 
     @property
     def dZ(self):
-        return self._dZ_from()
+        return self.dZ_from()
+
+
+@dataclass(frozen=True)
+class _Direction:
+    """A Newton direction.
+
+    Attributes
+    ----------
+    dx, dnu : (nv,), (ne,) ndarray. Directions of x and of the equality multipliers.
+    lmi : _LmiDirection. Directions of S and Z.
+    ds, dz : (nl,) ndarray. Directions of the bound slacks and their multipliers.
+    """
+
+    dx: np.ndarray
+    dnu: np.ndarray
+    lmi: _LmiDirection
+    ds: np.ndarray
+    dz: np.ndarray
 
 
 class _Step:
-    """Newton directions of one iteration (one factorisation, two right-hand sides)."""
+    """Newton directions of one iteration (one factorisation, two right-hand sides).
 
-    def __init__(self, lmi, lin, sc, kkt, rd, re, rpM, rpl, S, Z, s, z):
+    Parameters
+    ----------
+    lmi : the LMI operator. lin : _Linear, the simple bounds.
+    sc : _Scaling of the iterate's S, Z. kkt : _Kkt, the factored normal equations.
+    res : _Residuals at the iterate. pt : _Iterate.
+    """
+
+    def __init__(self, lmi, lin, sc, kkt, res, pt):
         self.lmi, self.lin, self.sc, self.kkt = lmi, lin, sc, kkt
-        self.rd, self.re, self.rpM, self.rpl = rd, re, rpM, rpl
-        self.S, self.Z, self.s, self.z = S, Z, s, z
+        self.res, self.pt = res, pt
 
     def newton(self, rcM, rcM_scaled, rcl):
         """Direction for complementarity right-hand sides dS + W dZ W = rcM, ds + (s/z) dz = rcl.
@@ -314,31 +427,32 @@ class _Step:
         so with ``rcM_scaled`` = r^-1 rcM r^-H (the callers know it in closed form) the scaled dZ
         costs no product.
         """
-        lmi, lin, sc = self.lmi, self.lin, self.sc
+        lmi, lin, sc, res = self.lmi, self.lin, self.sc, self.res
         Wi = sc.Winv
-        zs = self.z / self.s
-        tM = Wi @ (rcM - self.rpM) @ Wi
-        tl = zs * (rcl - self.rpl)
-        dx, dnu = self.kkt.solve(-self.rd + lmi.adjoint(tM) + lin.adjoint(tl), -self.re)
+        zs = self.pt.z / self.pt.s
+        tM = Wi @ (rcM - res.rpM) @ Wi
+        tl = zs * (rcl - res.rpl)
+        dx, dnu = self.kkt.solve(-res.rd + lmi.adjoint(tM) + lin.adjoint(tl), -res.re)
         Adx, Gdx = lmi.apply(dx), lin.apply(dx)
-        dS = Adx + self.rpM
+        dS = Adx + res.rpM
         dS_s = sc.scale_s(dS)
-        return _Direction(dx, dnu, dS, dS_s, rcM_scaled - dS_s, Gdx + self.rpl, tl - zs * Gdx,
-                          lambda: tM - Wi @ Adx @ Wi)
+        blocks = _LmiDirection(dS=dS, dS_s=dS_s, dZ_s=rcM_scaled - dS_s, dZ_from=lambda: tM - Wi @ Adx @ Wi)
+        return _Direction(dx=dx, dnu=dnu, lmi=blocks, ds=Gdx + res.rpl, dz=tl - zs * Gdx)
 
     def to_boundary(self, d):
         """Largest step keeping S, Z, s, z in their cones."""
         sc = self.sc
-        return min(sc.max_step(d.dS_s), sc.max_step(d.dZ_s), _lin_step(self.s, d.ds), _lin_step(self.z, d.dz))
+        return min(sc.max_step(d.lmi.dS_s), sc.max_step(d.lmi.dZ_s), _lin_step(self.pt.s, d.ds),
+                   _lin_step(self.pt.z, d.dz))
 
     def mehrotra(self, mu, degree, eye):
         """Predictor, centring sigma = (mu_aff / mu)^3, and the combined step with the corrector."""
-        s, z, lam = self.s, self.z, self.sc.lam
+        s, z, lam = self.pt.s, self.pt.z, self.sc.lam
         # Predictor: rcM = -S, which is -diag(lam) scaled.
-        aff = self.newton(-self.S, -lam[:, :, None] * eye, -s)
+        aff = self.newton(-self.pt.S, -lam[:, :, None] * eye, -s)
         a = min(1.0, self.to_boundary(aff))
         # <S, Z> is invariant under the scaling, where S = Z = diag(lam).
-        Sa, Za = a * aff.dS_s, a * aff.dZ_s
+        Sa, Za = a * aff.lmi.dS_s, a * aff.lmi.dZ_s
         Sa[:, np.arange(len(eye)), np.arange(len(eye))] += lam
         Za[:, np.arange(len(eye)), np.arange(len(eye))] += lam
         mu_aff = (_inner(Sa, Za) + float((s + a * aff.ds) @ (z + a * aff.dz))) / degree
@@ -352,27 +466,28 @@ class _Step:
         In the scaled space S and Z are both diag(lam); the Jordan product lam o X = R is solved
         entry-wise, X_ij = 2 R_ij / (lam_i + lam_j), and rcM = r X r^H is X scaled.
         """
-        sc, s, z = self.sc, self.s, self.z
+        sc, s, z = self.sc, self.pt.s, self.pt.z
         lam = sc.lam
-        R = target * eye - _herm(pred.dS_s @ pred.dZ_s)      # (dS dZ + dZ dS) / 2, both Hermitian
+        R = target * eye - _herm(pred.lmi.dS_s @ pred.lmi.dZ_s)      # (dS dZ + dZ dS) / 2, both Hermitian
         n = len(eye)
         R[:, np.arange(n), np.arange(n)] -= lam ** 2
         X = 2.0 * R / (lam[:, :, None] + lam[:, None, :])
         return self.newton(_herm(sc.r @ X @ _ct(sc.r)), X, (target - s * z - pred.ds * pred.dz) / z)
 
 
-def _initial_point(P, q, E, lmi, lin, eye, mu0, x0):
-    """Centred start: x = x0 or the cost's minimiser on E x = 0; S = A(x) - C and s alike, each
-    block raised into its cone (:func:`_shifted`; the infeasible method removes the shift);
-    Z = mu0 S^-1."""
+def _initial_point(problem, lin, mu0, x0):
+    """Centred start (an :class:`_Iterate`): x = x0 or the cost's minimiser on E x = 0;
+    S = A(x) - C and s alike, each block raised into its cone (:func:`_shifted`; the infeasible
+    method removes the shift); Z = mu0 S^-1."""
+    E, lmi = problem.E, problem.lmi
     if x0 is None:
-        x, nu = _Kkt(P.copy, E).solve(-q, np.zeros(len(E)))
+        x, nu = _Kkt(problem.P.copy, E).solve(-problem.q, np.zeros(len(E)))
     else:
         x, nu = np.array(x0, float), np.zeros(len(E))
     S = _herm(lmi.apply(x) - lmi.C)
     s = lin.apply(x) - lin.h
-    S, s = _shifted(S, s, eye)
-    return x, nu, S, mu0 * _herm(np.linalg.inv(S)), s, mu0 / s
+    S, s = _shifted(S, s, np.eye(lmi.size))
+    return _Iterate(x=x, nu=nu, S=S, Z=mu0 * _herm(np.linalg.inv(S)), s=s, z=mu0 / s)
 
 
 def _shifted(S, s, eye):

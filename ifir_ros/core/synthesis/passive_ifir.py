@@ -1,7 +1,7 @@
 """Passive iFIR synthesis (paper Theorem 1) from the Gram statistics of the VRFT fit.
 
 The cost is (1/n) sum_i (theta_i' R theta_i - 2 b_i' theta_i + uu_i), a QP in the stacked theta
-(:mod:`.synthesis_types`) with Hessian blockdiag(R). Theorem 1's constraints (:mod:`.qp_layout`):
+(:mod:`.types`) with Hessian blockdiag(R). Theorem 1's constraints (:mod:`.qp_layout`):
 
 * box |H_k[i,j]| <= rho0 rho^k / nc (sufficient for ||H_k||_2 <= rho0 rho^k, since
   ||A||_2 <= ||A||_F <= nc max|a_ij|; for SISO exactly |h_k| <= rho0 rho^k);
@@ -13,7 +13,7 @@ solution with :func:`ifir_ros.core.passivity.certificate.certify` (the ONLY sour
 constraints where F dips (:mod:`.spectral`) until the certificate passes:
 
 * ``dual`` / ``primal``: the exchange method (:mod:`.exchange`), linear cuts added round by round;
-* ``ipm``: the interior-point rounds (:mod:`.ipm_rounds`), the sampled LMIs as exact Hermitian
+* ``ipm``: the interior-point rounds (:mod:`.interior_point`), the sampled LMIs as exact Hermitian
   cones, the dips lifted by Fejer bumps or repaired by further LMIs;
 * ``auto`` (the default): ``dual``, with a MIMO problem handed to ``ipm`` once many directions
   bind (the exchange method's rounds grow with its working set, the interior point's do not).

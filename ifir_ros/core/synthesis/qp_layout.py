@@ -3,10 +3,11 @@
 :class:`Layout` holds the index maps, the box bounds |H_k[i,j]| <= rho0 rho^k / nc, the Gamma
 symmetry rows and the cut rows linear in x; :func:`project_feasible` projects a solver's x onto
 the box and Gamma >= 0 before it is certified, and :func:`wrap_result` turns the last iterate into
-a :class:`~.synthesis_types.SynthesisResult`. Both solution methods (:mod:`.exchange`,
-:mod:`.ipm_rounds`) share these.
+a :class:`~.types.SynthesisResult`. Both solution methods (:mod:`.exchange`,
+:mod:`.interior_point`) share these.
 """
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -15,7 +16,7 @@ from ifir_ros.core.passivity.certificate import certify, certify_detail
 from ifir_ros.core.synthesis.types import SynthesisResult, unpack_theta
 
 __all__ = ['VIOLATION_FRACTION', 'Layout', 'project_feasible', 'certify_projected', 'cholesky_jittered',
-           'wrap_result']
+           'MethodEnd', 'wrap_result']
 
 VIOLATION_FRACTION = 1e-2     # an F row counts as violated below eps (1 - this) - tiny
 
@@ -113,8 +114,32 @@ def cholesky_jittered(Pb):
     raise InputError('gram', 'Gram matrix is not positive definite; add ridge regularisation')
 
 
-def wrap_result(gram, lay, options, x, cert, status, rounds, n_constraints, timings, method):
-    """Project the last iterate, certify it (unless already done) and wrap it up."""
+@dataclass(frozen=True)
+class MethodEnd:
+    """Where a solution method stopped, for :func:`wrap_result`.
+
+    Attributes
+    ----------
+    x : (nv,) ndarray or None. The last iterate; None when the solver failed before giving one.
+    cert : Certificate or None. The certificate of the projected x, if the method computed it.
+    status : str. 'certified' or why not (:class:`~.types.SynthesisResult`).
+    rounds : int. Solves performed.
+    n_constraints : int. Rows in the last solve.
+    solver : str. The result's ``solver``: 'ipm', or backend/method such as 'daqp/dual'.
+    """
+
+    x: np.ndarray
+    cert: object
+    status: str
+    rounds: int
+    n_constraints: int
+    solver: str
+
+
+def wrap_result(gram, lay, options, end, timings):
+    """Project the last iterate of ``end`` (a :class:`MethodEnd`), certify it (unless already
+    done) and wrap it up as a SynthesisResult with the ``timings`` dict."""
+    x, cert, status = end.x, end.cert, end.status
     failed = x is None
     if failed:
         x = np.zeros(lay.nv)
@@ -127,5 +152,5 @@ def wrap_result(gram, lay, options, x, cert, status, rounds, n_constraints, timi
     status = 'certified' if cert.certified and not failed else status
     return SynthesisResult(H=H, Gamma=G, certificate=cert,
                            objective=gram.cost(x.reshape(lay.nc, lay.p)), status=status,
-                           rounds=rounds, n_constraints=n_constraints, timings=timings,
-                           solver='ipm' if method == 'ipm' else f'{options.solver}/{method}')
+                           rounds=end.rounds, n_constraints=end.n_constraints, timings=timings,
+                           solver=end.solver)

@@ -30,7 +30,7 @@ class SynthesisOptions:
     method : {'auto', 'primal', 'dual', 'ipm'}. 'dual': exchange method solved through its small
         dual (P factored once); 'primal': one full QP per round on the backend; 'ipm': Theorem 1's
         sampled LMIs as exact Hermitian cones in a structured interior-point method
-        (:mod:`.lmi_ipm`). 'auto': 'dual', and for MIMO a hand-over to 'ipm' once the exchange
+        (:mod:`.lmi_solver`). 'auto': 'dual', and for MIMO a hand-over to 'ipm' once the exchange
         method's working set grows large (many binding directions make its rounds slow); should
         the IPM not certify, the exchange method goes on where it was.
     max_rounds : int >= 1. Exchange rounds before giving up.
@@ -49,7 +49,7 @@ class SynthesisOptions:
         many solves (0: keep every cut).
     ipm_grid_factor : int >= 0. 'ipm' method: F >= eps I is imposed from the start on a uniform
         grid of the power of two >= ipm_grid_factor * m intervals, and at Theorem 1's samples
-        unless that grid is at least as fine (0: the samples only; see :func:`.ipm_rounds.lmi_angles`).
+        unless that grid is at least as fine (0: the samples only; see :func:`.interior_point.lmi_angles`).
     lift_gap : float >= 0. 'ipm' method, after a failed certificate: the dips are first lifted by
         nonnegative Fejer bumps (:mod:`.lift`, exact, one small QP), and the lifted controller is
         kept if its cost is within this fraction of the first solve's lower bound on Theorem 1's

@@ -137,7 +137,7 @@ def ifir_gram(e, u, m, ts, segments=None, valid=None):
     Gram
     """
     e, u, m = _check_gram_inputs(e, u, m)
-    acc = _accumulate(e, e, u, m, ts, segments, valid)
+    acc = _accumulate(e, e, u, m, ts, _usable_runs(e.shape[0], m, segments, valid))
     return Gram(R=acc['R'], b=acc['b'], uu=acc['uu'], n=acc['n'], nc=e.shape[1], m=m, ts=float(ts))
 
 
@@ -150,7 +150,7 @@ def cross_gram_matrix(e1, e2, m, ts, segments=None, valid=None):
     e2, _, _ = _check_gram_inputs(e2, None, m)
     if e1.shape != e2.shape:
         raise InputError('e2', f'shape {e2.shape} differs from e1 {e1.shape}')
-    return _accumulate(e1, e2, None, m, ts, segments, valid)['R']
+    return _accumulate(e1, e2, None, m, ts, _usable_runs(e1.shape[0], m, segments, valid))['R']
 
 
 def _check_gram_inputs(e, u, m):
@@ -169,7 +169,8 @@ def _check_gram_inputs(e, u, m):
 
 
 def _usable_runs(n_samples, m, segments, valid):
-    """(segment start, first row, last row) of each contiguous run of usable regressor rows."""
+    """(segment start, segment end, first row, last row) of each contiguous run of usable
+    regressor rows."""
     if valid is None:
         valid = np.ones(n_samples, bool)
     else:
@@ -186,7 +187,7 @@ def _usable_runs(n_samples, m, segments, valid):
         ok = bad[rows + 1] - bad[rows + 1 - m] == 0        # whole window e(t-m+1..t) valid
         edges = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
         for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
-            runs.append((s0, s0 + rows[a], s0 + rows[b - 1]))
+            runs.append((s0, s1, s0 + rows[a], s0 + rows[b - 1]))
     return runs
 
 
@@ -249,9 +250,10 @@ def _assemble_blocks(d12, d21, m):
     return (upper + lower).transpose(0, 2, 1, 3).reshape(m * nc, m * nc)
 
 
-def _accumulate(e1, e2, u, m, ts, segments, valid):
-    """Sums over usable rows: R = Phi1'Phi2, b = u'Phi2, uu, n (u may be None)."""
-    n_samples, nc = e1.shape
+def _accumulate(e1, e2, u, m, ts, runs):
+    """Sums over the rows of ``runs`` (:func:`_usable_runs`): R = Phi1'Phi2, b = u'Phi2, uu, n
+    (u may be None)."""
+    nc = e1.shape[1]
     p = (m + 1) * nc
     R = np.zeros((p, p))
     b = np.zeros((nc, p))
@@ -261,9 +263,8 @@ def _accumulate(e1, e2, u, m, ts, segments, valid):
     integ = {}
     d12_sum = np.zeros((m, m, nc, nc))           # the block assembly is linear: sum runs first
     d21_sum = d12_sum if same else np.zeros((m, m, nc, nc))
-    for s0, t0, t1 in _usable_runs(n_samples, m, segments, valid):
+    for s0, s1, t0, t1 in runs:
         if s0 not in integ:                               # integral summed from the segment start
-            s1 = next((s for s in segment_starts(segments, n_samples) if s > s0), n_samples)
             integ[s0] = (ts * np.cumsum(e1[s0:s1], axis=0),
                          None if same else ts * np.cumsum(e2[s0:s1], axis=0))
         i1, i2 = integ[s0]

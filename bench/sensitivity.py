@@ -28,7 +28,9 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'
 import yaml  # noqa: E402
 
 from ifir_ros.core.errors import IfirError  # noqa: E402
-from ifir_ros.experiment.run import load_setup, run_experiment, summary_rows  # noqa: E402
+from ifir_ros.experiment.results import summary_rows  # noqa: E402
+from ifir_ros.experiment.run import run_experiment  # noqa: E402
+from ifir_ros.experiment.setup_config import load_setup  # noqa: E402
 from ifir_ros.formats.plant_file import default_plant_path  # noqa: E402
 
 JOINT = 6   # the per-joint lists are varied at joint 7 (0-based index 6)

@@ -207,9 +207,11 @@ def main():
 def simulated_cartesian(compare_exchange):
     """The Cartesian experiments' training: 60 s of probing the simulated FR3 (the MuJoCo model with
     the libfranka pipeline), then each experiment's trainer section (m = 200, eps = 1 N s/m, M = 400)."""
-    from ifir_ros.core.training.pipeline import train
-    from ifir_ros.experiment.run import load_setup, probe
+    from dataclasses import replace
     import tempfile
+    from ifir_ros.core.training.pipeline import train
+    from ifir_ros.experiment.probing import probe
+    from ifir_ros.experiment.setup_config import load_setup
     setups = [load_setup(name) for name in ('cartesian_mimo_mr1', 'cartesian_mimo_mr2')]
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -217,8 +219,8 @@ def simulated_cartesian(compare_exchange):
         print(f'== MIMO 3x3 m=200 on 60 s of simulated Cartesian probing ({time.perf_counter() - t0:.1f} s to simulate)')
     for setup in setups:
         for label, method in [('auto', 'auto')] + ([('exchange only', 'dual')] if compare_exchange else []):
-            cfg = setup.trainer
-            ifir_only = type(cfg)(dict(cfg.values, baselines=[], **{'passivity.method': method}))
+            options = setup.trainer.training
+            ifir_only = replace(options, baselines=(), passivity=replace(options.passivity, method=method))
             report = train(data, ifir_only).report['controllers']['ifir']
             tm = report['timings']
             stages = ', '.join(f'{k} {tm[k]:.4f}' for k in ('resample', 'virtual_error', 'gram', 'solve', 'cuts',

@@ -43,7 +43,8 @@ def parse_overrides(items):
 
 def run_one(name, out_dir, use_ros, say, cache=None, overrides=()):
     from ifir_ros.experiment.report import write_report
-    from ifir_ros.experiment.run import load_setup, run_experiment
+    from ifir_ros.experiment.run import run_experiment
+    from ifir_ros.experiment.setup_config import load_setup
     setup = load_setup(name, overrides)
     say(f'== {setup.name}: {setup.exp["title"]}')
     if use_ros:

@@ -10,7 +10,7 @@ import sys
 from ifir_ros.core.errors import IfirError, InputError
 from ifir_ros.formats.probe_bag import read_record
 from ifir_ros.params.nodes import load_trainer_config
-from ifir_ros.core.training.pipeline import train
+from ifir_ros.core.training.pipeline import train_checked
 from ifir_ros.core.training.limits import check_record, check_training_inputs
 from ifir_ros.formats.output_set import check_out_dir, write_outputs
 
@@ -30,11 +30,11 @@ def main(argv=None):
     progress = None if args.quiet else (lambda line: print(f'[ifir_train] {line}', flush=True))
     try:
         check_out_dir(args.out)
-        config = load_trainer_config(args.config)
+        options = load_trainer_config(args.config).training
         data = read_record(args.data)
-        check_training_inputs(data, config)   # a record too short or too large is named as such first
+        check_training_inputs(data, options)   # a record too short or too large is named as such first
         check_record(data)
-        result = train(data, config, progress=progress)
+        result = train_checked(data, options, progress=progress)
         paths = write_outputs(result, args.out)
     except InputError as exc:
         print(f'ifir_train: error: {exc}', file=sys.stderr)
@@ -43,8 +43,8 @@ def main(argv=None):
         print(f'ifir_train: training failed: {exc}', file=sys.stderr)
         return 1
     except MemoryError:
-        # Sizes are bounded before allocation (training_limits, probe_file); this is the last line
-        # of defence on a machine with less free memory than the bounds assume.
+        # Sizes are bounded before allocation (core/training/limits.py, formats/probe_file.py); this
+        # is the last line of defence on a machine with less free memory than the bounds assume.
         print('ifir_train: training failed: out of memory', file=sys.stderr)
         return 1
     if progress:

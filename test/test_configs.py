@@ -30,7 +30,7 @@ def test_config_validates_through_every_schema(path):
     if 'trainer' in doc:
         trainer_config(node_section(doc, 'trainer'))
     if 'experiment' in doc:
-        from ifir_ros.experiment.run import load_setup
+        from ifir_ros.experiment.setup_config import load_setup
         load_setup(path)
 
 

@@ -147,7 +147,7 @@ def test_cartesian_mimo_short(tmp_path):
 
 def test_set_overrides_reach_the_setup_and_bad_ones_are_named():
     from ifir_ros.core.errors import InputError
-    from ifir_ros.experiment.run import load_setup
+    from ifir_ros.experiment.setup_config import load_setup
     from ifir_ros.experiment_cli import parse_overrides
     setup = load_setup('joint_nominal', parse_overrides(['trainer.passivity.eps=3.0', 'bridge.strip_length=0.8',
                                                          'experiment.step.amplitude=0.5']))
@@ -167,7 +167,9 @@ def test_the_prediction_plant_is_fitted_once_per_record(tmp_path, monkeypatch):
     an experiment reusing a cached training refits nothing; the prediction is the one a fresh fit
     gives."""
     from ifir_ros.core.prediction import channel as prediction
-    from ifir_ros.experiment.run import load_setup, predict, prepare_controllers
+    from ifir_ros.experiment.prediction import predict
+    from ifir_ros.experiment.run import prepare_controllers
+    from ifir_ros.experiment.setup_config import load_setup
     setup = load_setup(str(shortened('joint_nominal', tmp_path, probe={'duration': 20.0},
                                      trainer={'order': 40})))
     fits = []
@@ -177,8 +179,29 @@ def test_the_prediction_plant_is_fitted_once_per_record(tmp_path, monkeypatch):
     data, specs, training, _ = prepare_controllers(setup, str(tmp_path / 'a'), say=lambda line: None,
                                                    cache=cache)
     assert len(fits) == 1
+    first = {profile: dict(values) for profile, values in training['predicted'].items()}
     _, _, again, _ = prepare_controllers(setup, str(tmp_path / 'b'), say=lambda line: None, cache=cache)
     assert len(fits) == 1
     monkeypatch.setattr(prediction, 'line_corrected_plant', fit)
-    assert (training['predicted'], training['prediction_model']) == predict(setup, data, specs)
-    assert again['predicted'] == training['predicted'] and training['prediction_model'] == 'channels'
+    fresh, model = predict(setup, data, specs)
+    assert model == training['prediction_model'] == 'channels'
+    # A fresh fit is the shared one to round-off only: inside train() BLAS is pinned to one thread,
+    # and BLAS and numpy's SIMD sums may add in another order for other threads or allocations.
+    assert_same_nrmse(training['predicted'], fresh, rtol=1e-12)
+    # The cached training's report is the first one's dict, its prediction run again on the
+    # cached plant: compare it with a copy taken before.
+    assert_same_nrmse(again['predicted'], first, rtol=1e-12)
+
+
+def assert_same_nrmse(got, want, rtol):
+    """Two {profile: {controller: NRMSE or None}} tables agree: the same entries, the same
+    divergences (None), and every NRMSE to ``rtol``."""
+    assert {p: set(v) for p, v in got.items()} == {p: set(v) for p, v in want.items()}
+    for profile, values in want.items():
+        for name, value in values.items():
+            where = f'{profile} / {name}'
+            if value is None:
+                assert got[profile][name] is None, where
+            else:
+                assert got[profile][name] is not None, where
+                np.testing.assert_allclose(got[profile][name], value, rtol=rtol, err_msg=where)

@@ -50,8 +50,9 @@ from ifir_ros.core.probe_data import ProbeData
 from ifir_ros.core.vrft.reference_model import ReferenceModel
 from ifir_ros.core.training.pipeline import train
 from ifir_ros.core.passivity.controller_certificate import verify_controller
-from ifir_ros.params.nodes import trainer_config
-from ifir_ros.runtime.controller import ControllerConfig, VelocityControllerRuntime
+from ifir_ros.params.nodes import training_options
+from ifir_ros.runtime.controller import VelocityControllerRuntime
+from ifir_ros.runtime.controller_config import ControllerConfig
 from ifir_ros.runtime.lockstep import SIM_DT, run_closed_loop
 from ifir_ros.runtime.probe import ProbeConfig, ProbeRuntime
 
@@ -322,7 +323,7 @@ def trained():
             t0 = time.perf_counter()
             data, tau_peak = probe_record(plant)
             t1 = time.perf_counter()
-            res = train(data, trainer_config(TRAINER))
+            res = train(data, training_options(TRAINER))
             t2 = time.perf_counter()
             cache[name] = SimpleNamespace(plant=plant, data=data, tau_peak=tau_peak, res=res,
                                           seconds={'probe': t1 - t0, 'train': t2 - t1})
@@ -333,7 +334,7 @@ def trained():
 # On the stiffer, better-damped plate the PID wins (0.028 against 0.039): the ten lines stop at
 # 10 rad/s, below both modes, and the passivity margin (half the PID's) holds the iFIR's real part
 # near the PID's kp where the ideal controller dips at the resonance; its slowest closed-loop pole
-# (1.9 s against the PID's 0.5 s) leaves a longer settling tail. Issue 12 stays open on this.
+# (1.9 s against the PID's 0.5 s) leaves a longer settling tail. The case stays open.
 BEATS = [pytest.param(name, marks=pytest.mark.xfail(
     strict=True, reason='the PID wins on the plate probed with ten lines below its modes'))
     if name == 'plate_0.8m' else name for name in PLANTS]
@@ -364,7 +365,7 @@ def test_passive_ifir_beats_the_vrft_pid_on_a_step(name, trained):
         _, u_ss, _ = signal.dlsim((A, B, C, D, spec.ts), e)
         assert np.allclose(u_ss[:, 0], u_obj, rtol=1e-9, atol=1e-9 * np.abs(u_obj).max())
 
-    model = ReferenceModel.from_params(trainer_config(TRAINER).reference_model, nc=1)
+    model = ReferenceModel.from_params(training_options(TRAINER).reference_model.as_params(), nc=1)
     scores = {}
     for key, spec in (('ifir', ifir), ('pid', pid)):
         radius = closed_loop_radius(plant, spec)
@@ -390,7 +391,7 @@ def test_eps_fallback_is_the_same_on_the_record_without_its_excitation_metadata(
     named = case.res.report['eps']
     meta = {k: v for k, v in case.data.meta.items() if k != 'excitation'}
     bare = ProbeData(u=case.data.u, y=case.data.y, ts=case.data.ts, meta=meta)
-    res = train(bare, trainer_config(TRAINER))
+    res = train(bare, training_options(TRAINER))
     eps = res.report['eps']
     top = max(case.data.meta['excitation']['frequencies_rad_s'])
     assert named['fallback'].startswith('pid (') and named['band']['source'] == 'metadata'

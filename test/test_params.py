@@ -12,8 +12,8 @@ def test_defaults_and_nested_and_dotted_forms_agree():
     dotted = trainer_config({'order': 50, 'reference_model.kind': 'second_order',
                              'reference_model.wn': 10.0, 'reference_model.zeta': 0.3})
     assert nested.values == dotted.values
-    assert nested.reference_model == {'kind': 'second_order', 'wn': 10.0, 'zeta': 0.3}
-    assert nested['ts'] == 0.005 and nested.pid_ts == 0.005
+    assert nested.training.reference_model.as_params() == {'kind': 'second_order', 'wn': 10.0, 'zeta': 0.3}
+    assert nested['ts'] == 0.005 and nested.training.pid_ts == 0.005
 
 
 @pytest.mark.parametrize('values, field', [

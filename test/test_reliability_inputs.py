@@ -18,11 +18,12 @@ from ifir_ros.core.probe_data import ProbeData
 from ifir_ros.formats.controller_file import load_controller, save_controller
 from ifir_ros.formats.probe_file import load_probe_data, save_probe_data
 from ifir_ros.core.robot.kinematics import JOINT_NAMES
-from ifir_ros.params.nodes import trainer_config
+from ifir_ros.params.nodes import training_options
 from ifir_ros.core.training.pipeline import train
 from ifir_ros.runtime.bridge import BridgeCore
-from ifir_ros.runtime.controller import (ControllerConfig, VelocityControllerRuntime,
-                                         joint_state_by_name)
+from ifir_ros.nodes.joint_state import joint_state_by_name
+from ifir_ros.runtime.controller import VelocityControllerRuntime
+from ifir_ros.runtime.controller_config import ControllerConfig
 from ifir_ros.params.nodes import CONTROLLER_SCHEMA
 from test_training import plant_data
 
@@ -78,7 +79,7 @@ def _bag_missing_topic(tmp):
 def _config(**values):
     base = {'ts': 0.005, 'order': 10, 'baselines': []}
     base.update(values)
-    return trainer_config(base)
+    return training_options(base)
 
 
 def _npz(tmp, **arrays):

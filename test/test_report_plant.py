@@ -2,7 +2,7 @@
 import yaml
 
 from ifir_ros.experiment.report import changed_load_caveat, plant_line
-from ifir_ros.experiment.run import load_setup
+from ifir_ros.experiment.setup_config import load_setup
 
 
 def test_calibrated_plant_line_gives_the_plant_files_plate_not_the_bridge_parameters(tmp_path):

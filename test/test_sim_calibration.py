@@ -49,14 +49,14 @@ def test_every_value_lies_in_its_documented_range():
 def test_a_candidate_runs_the_papers_protocol_with_the_pid_alone(monkeypatch, tmp_path):
     """Whatever the experiments' default probe, a candidate is probed as the paper probes (its PID
     figures come from that protocol), on the candidate's custom plant, with only the PID evaluated."""
-    from ifir_ros.experiment import run
+    from ifir_ros.experiment import results, run, setup_config
     seen = {}
 
     def fake_run(setup, out_dir, say, cache):
         seen['setup'] = setup
         return 'outcome'
     monkeypatch.setattr(run, 'run_experiment', fake_run)
-    monkeypatch.setattr(run, 'summary_rows', lambda outcome: [
+    monkeypatch.setattr(results, 'summary_rows', lambda outcome: [
         {'profile': 'step', 'nrmse': {'pid': 0.1}, 'paper': {'pid': 0.156}}])
     point = {'strip_width': 0.3, 'strip_thickness': 0.004}
     rows = calibrate.pid_rows('joint_nominal', calibrate.candidate_values(point), {}, str(tmp_path),
@@ -64,6 +64,6 @@ def test_a_candidate_runs_the_papers_protocol_with_the_pid_alone(monkeypatch, tm
     assert rows == [('joint_nominal', 'step', 0.1, 0.156)]
     setup = seen['setup']
     assert setup.probe['design'] == 'paper'
-    assert run.load_setup('joint_nominal').probe['design'] != 'paper'   # the default differs
+    assert setup_config.load_setup('joint_nominal').probe['design'] != 'paper'   # the default differs
     assert setup.bridge['plant'] == 'custom' and setup.bridge['strip_thickness'] == 0.004
     assert setup.exp['controllers'] == ['pid'] and setup.trainer['baselines'] == ['pid']

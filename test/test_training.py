@@ -12,7 +12,7 @@ from ifir_ros.core.errors import InputError
 from ifir_ros.core.probe_data import ProbeData
 from ifir_ros.formats.controller_file import load_controller
 from ifir_ros.formats.probe_file import save_probe_data
-from ifir_ros.params.nodes import trainer_config
+from ifir_ros.params.nodes import training_options
 from ifir_ros.core.training.pipeline import train
 from ifir_ros.formats.output_set import write_outputs
 from ifir_ros.core.passivity.controller_certificate import verify_controller
@@ -53,7 +53,7 @@ def config(**values):
     base = {'ts': 0.005, 'order': 20, 'baselines': ['pid', 'ifir_unconstrained'], 'pid': {'ts': 0.001},
             'passivity': {'eps': 1e-4}}
     base.update(values)
-    return trainer_config(base)
+    return training_options(base)
 
 
 def test_rigid_plant_gives_the_ideal_pi_and_certified_files(tmp_path):

@@ -178,7 +178,9 @@ def test_the_report_names_the_band_source_and_marks_an_extrapolated_prediction(d
 def test_results_rows_carry_the_band_beside_the_contract_s_predicted(data):
     """results.json keeps ``predicted`` as docs/interfaces.md fixes it (pid / ifir / ifir_unconstrained,
     numbers or null) and adds the band it was identified on beside it."""
-    from ifir_ros.experiment.run import Outcome, load_setup, summary_rows
+    from ifir_ros.experiment.results import summary_rows
+    from ifir_ros.experiment.run import Outcome
+    from ifir_ros.experiment.setup_config import load_setup
     setup = load_setup('joint_nominal')
     band = prediction.prediction_band(_without_lines(data), setup.model)
     training = {'predicted': {'step': {'pid': 0.1, 'ifir': 0.2}}, 'prediction_band': band}

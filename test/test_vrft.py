@@ -8,8 +8,11 @@ from scipy import signal
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.vrft.gram import ifir_gram
 from ifir_ros.core.vrft.reference_model import ReferenceModel
+from ifir_ros.core.probe_data import ProbeData
+from ifir_ros.core.training.options import VrftOptions
+from ifir_ros.core.training.preparation import prepare_signals
 from ifir_ros.core.vrft.virtual_error import (anti_alias_fir, apply_prefilter, default_prefilter, factor_for,
-                                iv_gram, prepare, resample, resample_segments, virtual_error)
+                                iv_gram, resample, resample_segments, virtual_error)
 
 TS = 0.005
 
@@ -209,14 +212,15 @@ def test_iv_gram_is_symmetrised_cross_product():
     np.testing.assert_allclose(g.b, u[t].T @ phi2, atol=1e-9)
 
 
-# ---------------------------------------------------------------------- convenience
+# ---------------------------------------------------------------------- the training's preparation
 def test_prepare_from_1khz_data():
-    # a 1 kHz first-order plant resampled to 200 Hz by means: prepare == the steps by hand
+    # a 1 kHz first-order plant resampled to 200 Hz by means: prepare_signals == the steps by hand
     rng = np.random.default_rng(6)
     u_fast = np.repeat(rng.standard_normal(1200), 5)
     y_fast = _first_order_plant(u_fast, 0.995, 0.004)
     model = ReferenceModel.first_order(0.05)
-    data = prepare(u_fast, y_fast, 0.001, TS, model, segments=[0, 3000], prefilter='default')
+    record = ProbeData(u=u_fast[:, None], y=y_fast[:, None], ts=0.001, segments=[0, 3000])
+    data = prepare_signals(record, VrftOptions(prefilter='campi'), model, TS)
     u_s, y_s = resample(u_fast, y_fast, 5, segments=[0, 3000])
     e, valid = virtual_error(y_s, model, TS, segments=[0, 600])
     L = default_prefilter(model, TS)
@@ -224,7 +228,7 @@ def test_prepare_from_1khz_data():
     np.testing.assert_allclose(data.u, apply_prefilter(u_s, L, [0, 600]))
     np.testing.assert_allclose(data.e, apply_prefilter(e, L, [0, 600]))
     assert np.array_equal(data.valid, valid)
-    g = data.gram(3)
+    g = ifir_gram(data.e, data.u, 3, TS, data.segments, data.valid)
     assert g.n == np.sum(valid) - 2 * 2 and g.R.shape == (4, 4)
 
 

@@ -67,7 +67,9 @@ def candidate_values(point):
 
 def pid_rows(name, values, cache, work, say):
     """[(experiment, profile, pid NRMSE, paper PID NRMSE)] of one experiment on a candidate plant."""
-    from ifir_ros.experiment.run import load_setup, run_experiment, summary_rows
+    from ifir_ros.experiment.results import summary_rows
+    from ifir_ros.experiment.run import run_experiment
+    from ifir_ros.experiment.setup_config import load_setup
     profiles = list(load_setup(name).exp['paper.profiles'])
     # The paper's PID figures come from the paper's protocol, so the candidates run it too: its
     # ten-line probe, whatever the experiments' default design. Another probe would put its own

@@ -10,7 +10,8 @@ from ifir_ros.core.passivity.hermitian import fir_hermitian
 from ifir_ros.core.signals.metrics import dft_gain_phase
 from ifir_ros.formats.plant_file import PLANT_FILE
 from ifir_ros.params.nodes import plant_values
-from ifir_ros.experiment.run import bode_point
+from ifir_ros.experiment.evaluation import bode_point
+from ifir_ros.experiment.results import summary_rows
 
 NAMES = ('pid', 'ifir', 'ifir_unconstrained')
 
@@ -25,7 +26,6 @@ def _fmt(x, digits=3):
 
 def results_json(outcome):
     """The results object of docs/interfaces.md (plus Bode points and wall times)."""
-    from ifir_ros.experiment.run import summary_rows
     setup = outcome.setup
     res = {'experiment': setup.name, 'rows': summary_rows(outcome),
            'training_seconds': {n: s.training.get('seconds') for n, s in outcome.specs.items()},
@@ -78,6 +78,7 @@ def open_loop_estimate(outcome):
 def write_report(outcome, out_dir):
     """Write results.json, report.md and the figures; returns the results dict."""
     setup, exp = outcome.setup, outcome.setup.exp
+    options = setup.trainer.training
     res = results_json(outcome)
     figures = write_figures(outcome, out_dir)
     with open(os.path.join(out_dir, 'results.json'), 'w') as f:
@@ -87,9 +88,9 @@ def write_report(outcome, out_dir):
              + (f' (strip {exp["train.strip_length"]:.2f} m)' if exp['train.payload'] == 'strip' else '')
              + f' at pose `{exp["train.pose"]}`; evaluated with `{exp["eval.payload"]}`'
              + (f' (strip {exp["eval.strip_length"]:.2f} m)' if exp['eval.payload'] == 'strip' else '')
-             + f' at pose `{exp["eval.pose"]}`. Reference model: `{setup.trainer.reference_model}`. '
-             f'iFIR order {setup.trainer["order"]} at {1 / setup.trainer["ts"]:g} Hz; PID at '
-             f'{1 / setup.trainer.pid_ts:g} Hz. Configuration: `{os.path.basename(setup.path)}`.', '',
+             + f' at pose `{exp["eval.pose"]}`. Reference model: `{options.reference_model.as_params()}`. '
+             f'iFIR order {options.order} at {1 / options.ts:g} Hz; PID at '
+             f'{1 / options.pid_ts:g} Hz. Configuration: `{os.path.basename(setup.path)}`.', '',
              plant_line(setup), '',
              '## Results (simulation) and the paper', '',
              '| case | profile | PID | iFIR | iFIR unconstrained | improvement % | stable (PID / iFIR / unc.) '
@@ -353,7 +354,7 @@ def write_figures(outcome, out_dir):
         curves[c] = (theta / spec.ts, np.linalg.eigvalsh(F)[:, 0] if F.ndim == 3 else F)
     plots.passivity_plot(os.path.join(out_dir, 'passivity.png'), curves,
                          f'{setup.name}: passivity, $\\lambda_{{min}} F(\\theta)$',
-                         eps=setup.trainer['passivity.eps'], unit=f_unit)
+                         eps=setup.trainer.training.passivity.eps, unit=f_unit)
     names.append('passivity.png')
     ws, resp = open_loop_estimate(outcome)
     if not ws.size:

@@ -82,7 +82,7 @@ class TrainerNode(Node):
         data = read_record(path)
         check_record(data)
         log.info(f'training on {path} ({data.n} samples at {data.ts:g} s)')
-        result = train(data, self.config, progress=log.info)
+        result = train(data, self.config.training, progress=log.info)
         spec = result.specs['ifir']
         certified = bool(spec.passivity.get('certified', False))
         out_dir = self.config['out_dir'] if certified else os.path.join(self.config['out_dir'],

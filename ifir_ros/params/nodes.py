@@ -8,27 +8,31 @@ node       schema               runtime object it builds
 bridge     `BRIDGE_SCHEMA`      keyword arguments of ``Fr3Sim`` (`sim_kwargs`)
 controller `CONTROLLER_SCHEMA`  `ControllerConfig` (`controller_config`)
 probe      `PROBE_SCHEMA`       `ProbeConfig` (`probe_config`)
-trainer    `TRAINER_SCHEMA`     `TrainerConfig` (`trainer_config`, `load_trainer_config`)
+trainer    `TRAINER_SCHEMA`     `TrainerConfig` (`trainer_config`, `load_trainer_config`),
+                                its `TrainingOptions` (`training_options`)
 ========== ==================== ===================================================
 
 The nodes declare these parameters (type, range, description) and the embedded runner reads the
 same sections of an experiment YAML through them, so a file means the same thing in both.
 
-A controller or probe parameter that sets a field of the runtime config takes that field's default
-(`_field_param`): the dataclass is the one place the default is written, and the node declares it
-with the type, range and description given here. A field whose default is None ("not set") is
-declared as 0, which the mapping reads back as None.
+A controller, probe or trainer parameter that sets a field of the runtime config (the trainer's:
+of its `TrainingOptions`, `_trainer_param`) takes that field's default (`_field_param`): the
+dataclass is the one place the default is written, and the node declares it with the type, range
+and description given here. A field whose default is None ("not set") is declared as 0, which the
+mapping reads back as None.
 """
-from dataclasses import MISSING, dataclass, fields
+from dataclasses import MISSING, dataclass, fields, replace
 import os
 
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.robot.kinematics import DQ_MAX
+from ifir_ros.core.training.options import MAX_EPS_CANDIDATES, MIN_EPS_CANDIDATES, TrainingOptions
 from ifir_ros.core.vrft.reference_model import FAST_POLE_FACTOR, MIN_POLE
 from ifir_ros.params.schema import (Param, Schema, ROS_BUILTIN, check_sections, load_parameter_file,
                                       node_section)
-from ifir_ros.runtime.controller import ControllerConfig
-from ifir_ros.runtime.probe import DEFAULT_DURATION, DESIGNS, ProbeConfig
+from ifir_ros.runtime.controller_config import ControllerConfig
+from ifir_ros.core.signals.excitation import DESIGNS
+from ifir_ros.runtime.probe import DEFAULT_DURATION, ProbeConfig
 from ifir_ros.formats.plant_file import PLANT_FILE, load_plant_values
 from ifir_ros.formats.plant_file import value_field as plant_value_field
 from sim_bridge.params import (FRICTION_MODELS, AbortParams, JointParams, LoadParams, NoiseParams,
@@ -68,16 +72,18 @@ def _field_param(config, name, type, description, **limits):
     return Param(name, type, default, description, **limits)
 
 
-def _config_from(config, schema, values, **extra):
-    """``config(...)`` from the validated ``values`` of ``schema``: every parameter named like a field.
+def _config_from(config, schema, values, prefix='', **extra):
+    """``config(...)`` from the validated ``values`` of ``schema``: every parameter named
+    ``prefix`` + a field's name.
 
     A field whose default is None receives None for the value `NOT_SET`; ``extra`` sets fields
     that are no parameter of the node.
     """
     kwargs = dict(extra)
+    names = schema.names()
     for f in fields(config):
-        if f.name in schema.names():
-            value = values[f.name]
+        if prefix + f.name in names:
+            value = values[prefix + f.name]
             kwargs[f.name] = None if f.default is None and value == NOT_SET else value
     return config(**kwargs)
 
@@ -384,76 +390,96 @@ def probe_config(values, payload='unknown'):
 
 BASELINES = ('pid', 'ifir_unconstrained')
 
+# The option groups of `TrainingOptions` by their section of the trainer's parameters
+# (``passivity`` holds ``passivity.eps``, ...).
+_TRAINING_GROUPS = {f.name: f.default_factory for f in fields(TrainingOptions)
+                    if f.default_factory is not MISSING}
+
+
+def _trainer_param(name, type, description, **limits):
+    """A trainer `Param` for the `TrainingOptions` field that ``name`` names, with its default.
+
+    ``name`` is the parameter's dotted name: ``passivity.eps`` is the field ``eps`` of the group
+    ``passivity`` (`PassivityOptions`), ``order`` a field of `TrainingOptions` itself.
+    """
+    section, _, field_name = name.rpartition('.')
+    group = _TRAINING_GROUPS[section] if section else TrainingOptions
+    return replace(_field_param(group, field_name, type, description, **limits), name=name)
+
+
 TRAINER_SCHEMA = Schema('trainer', (
-    Param('ts', 'double', 0.005, 'controller sample period [s]; data at another rate is resampled',
-          min=0.0, min_exclusive=True, max=1.0),
-    Param('order', 'int', 500, 'm, FIR length of the iFIR controller', min=1, max=20000),
-    Param('reference_model.kind', 'string', 'first_order', 'reference model M_r',
-          choices=('first_order', 'second_order', 'tf')),
-    Param('reference_model.tau', 'double', 0.05, 'first order: 1/(tau s + 1) [s]',
-          min=0.0, min_exclusive=True),
-    Param('reference_model.wn', 'double', 10.0, 'second order natural frequency [rad/s]',
-          min=0.0, min_exclusive=True),
-    Param('reference_model.zeta', 'double', 0.7, 'second order damping ratio', min=0.0,
-          min_exclusive=True),
-    Param('reference_model.num', 'double[]', [1.0], 'tf numerator, highest power first'),
-    Param('reference_model.den', 'double[]', [0.05, 1.0], 'tf denominator, highest power first'),
-    Param('passivity.enforce', 'bool', True, "apply Theorem 1's constraints"),
-    Param('passivity.eps', 'double', 1e-4, "Theorem 1's epsilon (margin on the sampled F)", min=0.0),
-    Param('passivity.eps_rule', 'string', 'predicted', "fixed: eps as given; pid: eps = max(eps, eps_fraction * "
-          "the VRFT PID's certified min eig F), a margin in the plant's own units; predicted: of "
-          "eps_fractions of that margin, the one whose passive iFIR the probe data predict to track a "
-          "step best", choices=('fixed', 'pid', 'predicted')),
-    Param('passivity.eps_fraction', 'double', 0.5, 'eps_rule pid: fraction of the PID margin', min=0.0),
-    Param('passivity.eps_shape', 'string', 'pid', "eps_rule pid and predicted, MIMO: isotropic: F >= eps I (the "
-          "paper's); pid: F >= fraction (Kp + Kp') of the VRFT PID, the same fraction of its damping in every "
-          "direction (eps I where that is below passivity.eps)", choices=('isotropic', 'pid')),
-    Param('passivity.eps_fractions', 'double[]', [0.5, 1.0, 2.0, 4.0],
-          'eps_rule predicted: the candidate fractions of the PID margin (1 to 16; each costs a synthesis)',
-          min=0.0),
-    Param('passivity.grid_M', 'int', 1000, "Theorem 1's M: initial sampled grid on [0, pi]", min=2,
-          max=1 << 16),
-    Param('passivity.rho0', 'double', 1e3, "Theorem 1's rho0: bound on ||H_0||", min=1.0),
-    Param('passivity.rho', 'double', 0.995, "Theorem 1's rho: decay of the bounds ||H_k|| <= rho0 rho^k",
-          min=0.0, max=1.0, min_exclusive=True, max_exclusive=True),
-    Param('passivity.certificate_grid', 'int', 65536, 'dense grid of the passivity certificate', min=1024,
-          max=1 << 20),
-    Param('passivity.max_rounds', 'int', 40, 'exchange / cutting-plane rounds before giving up', min=1,
-          max=1000),
-    Param('passivity.method', 'string', 'auto', 'auto: exchange method, handed to the interior-point '
-          'method when many constraints bind (MIMO); dual / primal: exchange method only; ipm: '
-          'interior-point method on the sampled LMIs', choices=('auto', 'dual', 'primal', 'ipm')),
-    Param('passivity.lift_gap', 'double', 0.01, 'interior-point method: keep a Fejer-lifted controller '
-          'whose cost is within this fraction of the lower bound instead of solving again (0: never lift)',
-          min=0.0),
-    Param('baselines', 'string[]', ['pid'], 'baselines trained beside the passive iFIR',
-          choices=BASELINES),
-    Param('solver', 'string', 'daqp', 'QP backend', choices=('daqp', 'osqp', 'piqp', 'clarabel')),
-    Param('ridge', 'double', 0.0, 'ridge regularisation added to the Gram matrix (relative to its trace/p)',
-          min=0.0),
-    Param('vrft.inverse', 'string', 'exact', 'M_r^-1: exact non-causal or fast_poles approximation',
-          choices=('exact', 'fast_poles')),
-    Param('vrft.fast_pole_tau', 'double', 0.0, 'fast pole time constant [s] (0: ts); at most the reference '
-          f"model's fastest time constant / {FAST_POLE_FACTOR:g} (checked before training) and "
-          f'{1 / MIN_POLE:g} s, the slowest time constant a reference model may have', min=0.0,
-          max=1.0 / MIN_POLE),
-    Param('vrft.prefilter', 'string', 'none', 'VRFT prefilter L applied to u and e',
-          choices=('none', 'campi')),
-    Param('vrft.iv', 'string', 'none', 'instrumental variables for the iFIR fit against noise bias: '
-          'period = the record shifted by one period of the (periodic) probe excitation',
-          choices=('none', 'period')),
-    Param('vrft.resample', 'string', 'mean', 'anti-alias method when decimating data to ts',
-          choices=('mean', 'fir')),
-    Param('vrft.regularization', 'string', 'none', 'kernel prior on the FIR taps (TC or DC, '
-          'hyperparameters by marginal likelihood); Gamma is not regularised', choices=('none', 'tc', 'dc')),
-    Param('vrft.max_condition', 'double', 1e13, 'refuse data whose Gram condition number exceeds this '
-          '(non-exciting input) unless ridge > 0', min=1.0),
-    Param('pid.ts', 'double', 0.0, 'PID sample period [s] (0: same as ts)', min=0.0, max=1.0),
-    Param('pid.fit_ts', 'double', 0.0, 'period of the data the PID gains are fitted on [s] (0: pid.ts). '
-          'Kp, Ki, Kd keep their continuous-time meaning at any rate, so gains fitted at 200 Hz run '
-          'at pid.ts; fitting at 1 kHz differentiates noise five times finer', min=0.0, max=1.0),
-    Param('pid.derivative_filter_tau', 'double', 0.0, 'PID derivative filter time constant [s]', min=0.0),
-    Param('pid.passive', 'bool', True, 'constrain PID gains to be passive (>= 0 / PSD)'),
+    _trainer_param('ts', 'double', 'controller sample period [s]; data at another rate is resampled',
+                   min=0.0, min_exclusive=True, max=1.0),
+    _trainer_param('order', 'int', 'm, FIR length of the iFIR controller', min=1, max=20000),
+    _trainer_param('reference_model.kind', 'string', 'reference model M_r',
+                   choices=('first_order', 'second_order', 'tf')),
+    _trainer_param('reference_model.tau', 'double', 'first order: 1/(tau s + 1) [s]',
+                   min=0.0, min_exclusive=True),
+    _trainer_param('reference_model.wn', 'double', 'second order natural frequency [rad/s]',
+                   min=0.0, min_exclusive=True),
+    _trainer_param('reference_model.zeta', 'double', 'second order damping ratio', min=0.0,
+                   min_exclusive=True),
+    _trainer_param('reference_model.num', 'double[]', 'tf numerator, highest power first'),
+    _trainer_param('reference_model.den', 'double[]', 'tf denominator, highest power first'),
+    _trainer_param('passivity.enforce', 'bool', "apply Theorem 1's constraints"),
+    _trainer_param('passivity.eps', 'double', "Theorem 1's epsilon (margin on the sampled F)", min=0.0),
+    _trainer_param('passivity.eps_rule', 'string', "fixed: eps as given; pid: eps = max(eps, eps_fraction * "
+                   "the VRFT PID's certified min eig F), a margin in the plant's own units; predicted: of "
+                   "eps_fractions of that margin, the one whose passive iFIR the probe data predict to track a "
+                   "step best", choices=('fixed', 'pid', 'predicted')),
+    _trainer_param('passivity.eps_fraction', 'double', 'eps_rule pid: fraction of the PID margin', min=0.0),
+    _trainer_param('passivity.eps_shape', 'string', "eps_rule pid and predicted, MIMO: isotropic: F >= eps I "
+                   "(the paper's); pid: F >= fraction (Kp + Kp') of the VRFT PID, the same fraction of its "
+                   "damping in every direction (eps I where that is below passivity.eps)",
+                   choices=('isotropic', 'pid')),
+    _trainer_param('passivity.eps_fractions', 'double[]', 'eps_rule predicted: the candidate fractions of '
+                   f'the PID margin ({MIN_EPS_CANDIDATES} to {MAX_EPS_CANDIDATES}; each costs a synthesis)',
+                   min=0.0),
+    _trainer_param('passivity.grid_M', 'int', "Theorem 1's M: initial sampled grid on [0, pi]", min=2,
+                   max=1 << 16),
+    _trainer_param('passivity.rho0', 'double', "Theorem 1's rho0: bound on ||H_0||", min=1.0),
+    _trainer_param('passivity.rho', 'double', "Theorem 1's rho: decay of the bounds ||H_k|| <= rho0 rho^k",
+                   min=0.0, max=1.0, min_exclusive=True, max_exclusive=True),
+    _trainer_param('passivity.certificate_grid', 'int', 'dense grid of the passivity certificate',
+                   min=1024, max=1 << 20),
+    _trainer_param('passivity.max_rounds', 'int', 'exchange / cutting-plane rounds before giving up',
+                   min=1, max=1000),
+    _trainer_param('passivity.method', 'string', 'auto: exchange method, handed to the interior-point '
+                   'method when many constraints bind (MIMO); dual / primal: exchange method only; ipm: '
+                   'interior-point method on the sampled LMIs', choices=('auto', 'dual', 'primal', 'ipm')),
+    _trainer_param('passivity.lift_gap', 'double', 'interior-point method: keep a Fejer-lifted controller '
+                   'whose cost is within this fraction of the lower bound instead of solving again (0: '
+                   'never lift)', min=0.0),
+    _trainer_param('baselines', 'string[]', 'baselines trained beside the passive iFIR', choices=BASELINES),
+    _trainer_param('solver', 'string', 'QP backend', choices=('daqp', 'osqp', 'piqp', 'clarabel')),
+    _trainer_param('ridge', 'double', 'ridge regularisation added to the Gram matrix (relative to its '
+                   'trace/p)', min=0.0),
+    _trainer_param('vrft.inverse', 'string', 'M_r^-1: exact non-causal or fast_poles approximation',
+                   choices=('exact', 'fast_poles')),
+    _trainer_param('vrft.fast_pole_tau', 'double', 'fast pole time constant [s] (0: ts); at most the '
+                   f"reference model's fastest time constant / {FAST_POLE_FACTOR:g} (checked before "
+                   f'training) and {1 / MIN_POLE:g} s, the slowest time constant a reference model may '
+                   'have', min=0.0, max=1.0 / MIN_POLE),
+    _trainer_param('vrft.prefilter', 'string', 'VRFT prefilter L applied to u and e',
+                   choices=('none', 'campi')),
+    _trainer_param('vrft.iv', 'string', 'instrumental variables for the iFIR fit against noise bias: '
+                   'period = the record shifted by one period of the (periodic) probe excitation',
+                   choices=('none', 'period')),
+    _trainer_param('vrft.resample', 'string', 'anti-alias method when decimating data to ts',
+                   choices=('mean', 'fir')),
+    _trainer_param('vrft.regularization', 'string', 'kernel prior on the FIR taps (TC or DC, '
+                   'hyperparameters by marginal likelihood); Gamma is not regularised',
+                   choices=('none', 'tc', 'dc')),
+    _trainer_param('vrft.max_condition', 'double', 'refuse data whose Gram condition number exceeds this '
+                   '(non-exciting input) unless ridge > 0', min=1.0),
+    _trainer_param('pid.ts', 'double', 'PID sample period [s] (0: same as ts)', min=0.0, max=1.0),
+    _trainer_param('pid.fit_ts', 'double', 'period of the data the PID gains are fitted on [s] (0: '
+                   'pid.ts). Kp, Ki, Kd keep their continuous-time meaning at any rate, so gains fitted at '
+                   '200 Hz run at pid.ts; fitting at 1 kHz differentiates noise five times finer', min=0.0,
+                   max=1.0),
+    _trainer_param('pid.derivative_filter_tau', 'double', 'PID derivative filter time constant [s]',
+                   min=0.0),
+    _trainer_param('pid.passive', 'bool', 'constrain PID gains to be passive (>= 0 / PSD)'),
     Param('data', 'string', '', 'probe data (.npz or rosbag2 dir) the trainer node trains on'),
     Param('out_dir', 'string', 'controllers', 'where the trainer node writes controller files'),
     Param('train_on_probe_done', 'bool', True, "train when the probe announces completion"),
@@ -462,37 +488,35 @@ TRAINER_SCHEMA = Schema('trainer', (
 
 @dataclass(frozen=True)
 class TrainerConfig:
-    """Validated trainer parameters, read by flat dotted name as in the YAML (``config['ts']``).
+    """Validated trainer parameters, and the training's options built from them.
 
     Attributes
     ----------
     values : dict
-        ``{dotted.name: value}`` for every parameter of `TRAINER_SCHEMA`.
+        ``{dotted.name: value}`` for every parameter of `TRAINER_SCHEMA`, as in the YAML
+        (``config['out_dir']``).
+    training : TrainingOptions
+        What ``pipeline.train`` reads: the parameters other than the node's own (``data``,
+        ``out_dir``, ``train_on_probe_done``), typed and grouped by section.
     """
 
     values: dict
+    training: TrainingOptions
 
     def __getitem__(self, name):
         return self.values[name]
 
-    @property
-    def reference_model(self):
-        """The reference-model parameters as a dict (``kind`` plus its own fields)."""
-        kind = self.values['reference_model.kind']
-        own = {'first_order': ('tau',), 'second_order': ('wn', 'zeta'), 'tf': ('num', 'den')}[kind]
-        out = {'kind': kind}
-        out.update({f: self.values[f'reference_model.{f}'] for f in own})
-        return out
 
-    @property
-    def pid_ts(self):
-        """Period the PID runs at (its controller file's ts)."""
-        return self.values['pid.ts'] or self.values['ts']
+def _training_options(values):
+    """`TrainingOptions` of validated trainer parameters: each field from the parameter of its name.
 
-    @property
-    def pid_fit_ts(self):
-        """Period of the data the PID gains are fitted on."""
-        return self.values['pid.fit_ts'] or self.pid_ts
+    Lists become tuples (the options are immutable) and a parameter left at `NOT_SET` becomes None
+    where the field's default is None.
+    """
+    values = {name: tuple(value) if isinstance(value, list) else value for name, value in values.items()}
+    groups = {section: _config_from(group, TRAINER_SCHEMA, values, prefix=f'{section}.')
+              for section, group in _TRAINING_GROUPS.items()}
+    return _config_from(TrainingOptions, TRAINER_SCHEMA, values, **groups)
 
 
 def trainer_config(values):
@@ -512,7 +536,13 @@ def trainer_config(values):
     InputError
         Naming the parameter: unknown name, wrong type, out of range or not one of its choices.
     """
-    return TrainerConfig(TRAINER_SCHEMA.validate(values, allow_unknown=ROS_BUILTIN))
+    validated = TRAINER_SCHEMA.validate(values, allow_unknown=ROS_BUILTIN)
+    return TrainerConfig(values=validated, training=_training_options(validated))
+
+
+def training_options(values):
+    """The `TrainingOptions` of a trainer section, flat (dotted) or nested (`trainer_config`)."""
+    return trainer_config(values).training
 
 
 # Each node's parameter schema by node name.

@@ -1,5 +1,8 @@
 """Training: a probe record to certified controller specs.
 
-- ``pipeline``: resample -> virtual error -> Gram -> solve -> certify -> specs; Theorem 1's ε rule.
+- ``options``: ``TrainingOptions`` and its groups, what a run is asked to do (typed, with units).
+- ``preparation``: a record to the fit's signals at one period (resample, virtual error, prefilter);
+  the period IV Gram.
+- ``pipeline``: prepare -> Gram -> solve -> certify -> specs; Theorem 1's ε rules.
 - ``limits``: what a run checks before it allocates (rates, segment lengths, Gram memory).
 """

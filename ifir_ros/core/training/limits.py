@@ -6,7 +6,6 @@ the Gram matrix or the solver would fail on it (a segment too short to decimate,
 import numpy as np
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.vrft.reference_model import ReferenceModel
 from ifir_ros.core.vrft.virtual_error import factor_for
 
 __all__ = ['MAX_GRAM_BYTES', 'MIN_Y_RMS', 'gram_bytes', 'check_training_inputs', 'check_record']
@@ -26,13 +25,13 @@ def gram_bytes(order, nc):
     return 8 * _GRAM_ARRAYS * ((order + 1) * nc) ** 2
 
 
-def check_training_inputs(data, config):
+def check_training_inputs(data, options):
     """Refuse a run whose rates, segments or size cannot work, naming the parameter.
 
     Parameters
     ----------
     data : ProbeData
-    config : TrainerConfig
+    options : TrainingOptions
 
     Raises
     ------
@@ -41,28 +40,28 @@ def check_training_inputs(data, config):
         period; ``segments`` when a segment is shorter than a decimation factor (it would vanish),
         ``data`` when the whole unsegmented record is;
         ``order`` when the Gram matrix would exceed MAX_GRAM_BYTES; ``vrft.fast_pole_tau`` when
-        the ``fast_poles`` inverse's pole (0: ts) is not ``reference.FAST_POLE_FACTOR`` times faster than the
-        reference model's fastest pole.
+        the ``fast_poles`` inverse's pole (None: ts) is not ``reference.FAST_POLE_FACTOR`` times faster
+        than the reference model's fastest pole.
     """
-    periods = [('ts', config['ts'])]
-    if 'pid' in config['baselines']:
-        pid_field = 'pid.fit_ts' if config['pid.fit_ts'] else 'pid.ts' if config['pid.ts'] else 'ts'
-        periods.append((pid_field, config.pid_fit_ts))
+    periods = [('ts', options.ts)]
+    if 'pid' in options.baselines:
+        pid_field = 'pid.fit_ts' if options.pid.fit_ts else 'pid.ts' if options.pid.ts else 'ts'
+        periods.append((pid_field, options.pid_fit_ts))
     for name, period in periods:
         factor = _factor(data.ts, period, name)
         _check_segments(data, factor, name)
-    if config['vrft.inverse'] == 'fast_poles':
-        _check_fast_pole(config, data.nc)
-    need = gram_bytes(config['order'], data.nc)
+    if options.vrft.inverse == 'fast_poles':
+        _check_fast_pole(options, data.nc)
+    need = gram_bytes(options.order, data.nc)
     if need > MAX_GRAM_BYTES:
-        raise InputError('order', f'order {config["order"]} on {data.nc} channel(s) needs about '
+        raise InputError('order', f'order {options.order} on {data.nc} channel(s) needs about '
                                   f'{need / 2 ** 30:.1f} GiB for the Gram matrix, above the limit of '
                                   f'{MAX_GRAM_BYTES / 2 ** 30:.0f} GiB')
 
 
-def _check_fast_pole(config, nc):
-    model = ReferenceModel.from_params(config.reference_model, nc=nc)
-    model.check_fast_pole(config['vrft.fast_pole_tau'] or config['ts'], field='vrft.fast_pole_tau')
+def _check_fast_pole(options, nc):
+    model = options.reference_model.model(nc=nc)
+    model.check_fast_pole(options.vrft.fast_pole_tau or options.ts, field='vrft.fast_pole_tau')
 
 
 def _factor(data_ts, period, name):

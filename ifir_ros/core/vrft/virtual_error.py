@@ -5,8 +5,6 @@ controller rate with one anti-alias operation applied to both u and y -> virtual
 e = M_r^{-1}(y) - y per segment -> optional prefilter L on both u and e -> Gram (``gram.ifir_gram``)
 or, against measurement noise, the instrumental-variable Gram ``iv_gram``.
 """
-from dataclasses import dataclass
-
 import numpy as np
 from scipy import signal
 
@@ -14,7 +12,7 @@ from ifir_ros.core.errors import InputError
 from ifir_ros.core.vrft.gram import Gram, cross_gram_matrix, ifir_gram, segment_starts
 
 __all__ = ['resample', 'factor_for', 'resample_segments', 'anti_alias_fir', 'virtual_error',
-           'apply_prefilter', 'default_prefilter', 'iv_gram', 'prepare', 'VrftData']
+           'apply_prefilter', 'default_prefilter', 'iv_gram']
 
 
 # ---------------------------------------------------------------------- resampling
@@ -204,84 +202,6 @@ def iv_gram(e1, e2, u, m, ts, segments=None, valid=None):
         sym = 0.5 * (sym + sym.T)
     return Gram(R=sym, b=instrument.b, uu=instrument.uu, n=instrument.n, nc=instrument.nc,
                 m=instrument.m, ts=instrument.ts)
-
-
-# ---------------------------------------------------------------------- convenience
-@dataclass(frozen=True)
-class VrftData:
-    """Training signals at the controller rate.
-
-    Attributes
-    ----------
-    u : (N, nc) ndarray
-        Plant input (prefiltered when a prefilter is used).
-    e : (N, nc) ndarray
-        Virtual error (prefiltered likewise).
-    valid : (N,) bool ndarray
-    segments : (S,) int64 ndarray or None
-    ts : float
-        Controller period [s].
-    e_iv : (N, nc) ndarray or None
-        Virtual error of the instrument record, when given.
-    """
-
-    u: np.ndarray
-    e: np.ndarray
-    valid: np.ndarray
-    segments: np.ndarray
-    ts: float
-    e_iv: np.ndarray = None
-
-    def gram(self, m):
-        """Least-squares Gram, or the IV Gram when an instrument is present."""
-        if self.e_iv is None:
-            return ifir_gram(self.e, self.u, m, self.ts, self.segments, self.valid)
-        return iv_gram(self.e, self.e_iv, self.u, m, self.ts, self.segments, self.valid)
-
-
-def prepare(u, y, ts_in, ts, model, method='exact', resample_method='mean', segments=None,
-            prefilter=None, y_iv=None, fast_pole=None):
-    """Resample, virtual error, prefilter: everything between a probe record and the Gram.
-
-    Parameters
-    ----------
-    u, y : (N,) or (N, nc) array_like
-        Probe record at period ts_in [s].
-    ts_in, ts : float
-        Data and controller periods [s]; ts / ts_in must be an integer.
-    model : ReferenceModel
-    method : {'exact', 'fast_poles'}
-        Inverse of M_r.
-    resample_method : {'mean', 'fir'}
-    segments : (S,) int array_like, optional
-        Segment starts at the data rate.
-    prefilter : None, 'default' or (b, a)
-        'default' is ``default_prefilter(model, ts)``; applied to u and e (and the instrument).
-    y_iv : array_like, optional
-        Output of a second experiment with the same u (instrumental variable).
-
-    Returns
-    -------
-    VrftData
-    """
-    factor = factor_for(ts_in, ts)
-    u_s, y_s = resample(u, y, factor, resample_method, segments)
-    seg_s = resample_segments(segments, factor)
-    e, valid = virtual_error(y_s, model, ts, method, seg_s, fast_pole)
-    e_iv = None
-    if y_iv is not None:
-        _, y_iv_s = resample(u, y_iv, factor, resample_method, segments)
-        e_iv, valid_iv = virtual_error(y_iv_s, model, ts, method, seg_s, fast_pole)
-        valid = valid & valid_iv
-    if isinstance(prefilter, str):
-        if prefilter != 'default':
-            raise InputError('prefilter', f"must be None, 'default' or (b, a), got {prefilter!r}")
-        prefilter = default_prefilter(model, ts)
-    u_s = apply_prefilter(u_s, prefilter, seg_s)
-    e = apply_prefilter(e, prefilter, seg_s)
-    if e_iv is not None:
-        e_iv = _as2d(apply_prefilter(e_iv, prefilter, seg_s))
-    return VrftData(u=_as2d(u_s), e=_as2d(e), valid=valid, segments=seg_s, ts=float(ts), e_iv=e_iv)
 
 
 def _as2d(x):

@@ -33,7 +33,7 @@ class FrictionPlant(DecoupledPlant):
 
 def middle_period(probe, channel=0):
     """Reference offsets of one whole period from the middle of the record (taper = 1 there)."""
-    period = int(round(probe.config.period / TS_PROBE))
+    period = int(round(probe.config.multisine.period / TS_PROBE))
     start = probe.segment_ticks // 2 - period // 2
     refs = [probe.reference(k, 0) for k in range(start, start + 2 * period)]
     off = np.array([r[0] for r in refs])[:, channel]
@@ -68,8 +68,8 @@ def test_schroeder_phases_keep_the_crest_factor_low():
 
 def test_broadband_reference_is_periodic_with_the_claimed_period():
     cfg = ProbeConfig(design='broadband', duration=30.0)
-    period = cfg.period / TS_PROBE
-    assert period == round(period) and (cfg.period / 0.005) == round(cfg.period / 0.005)
+    period = cfg.multisine.period / TS_PROBE
+    assert period == round(period) and (cfg.multisine.period / 0.005) == round(cfg.multisine.period / 0.005)
     probe = ProbeRuntime(cfg)
     probe.tick(0.0, Q0, np.zeros(7))
     first, second, _ = middle_period(probe)
@@ -82,15 +82,15 @@ def test_broadband_dft_has_energy_only_at_the_claimed_lines():
     probe.tick(0.0, Q0, np.zeros(7))
     x, _, n = middle_period(probe)
     spectrum = 2 * np.abs(np.fft.rfft(x)) / n
-    bins = cfg.harmonics
-    np.testing.assert_allclose(cfg.frequencies, bins * 2 * np.pi / cfg.period)
+    bins = cfg.multisine.harmonics
+    np.testing.assert_allclose(cfg.multisine.frequencies, bins * 2 * np.pi / cfg.multisine.period)
     others = np.delete(spectrum, bins)
     assert others.max() < 1e-9 * spectrum[bins].max()
     # The lines carry the claimed amplitudes: flat velocity, the lowest at the chosen amplitude.
-    np.testing.assert_allclose(spectrum[bins], probe.amplitudes[0] * cfg.line_weights, rtol=1e-9)
-    np.testing.assert_allclose(spectrum[bins] * cfg.frequencies,
-                               probe.amplitudes[0] * cfg.frequencies[0], rtol=1e-9)
-    assert cfg.frequencies[0] <= 1.01 and cfg.frequencies[-1] >= 99.0
+    np.testing.assert_allclose(spectrum[bins], probe.amplitudes[0] * cfg.multisine.line_weights, rtol=1e-9)
+    np.testing.assert_allclose(spectrum[bins] * cfg.multisine.frequencies,
+                               probe.amplitudes[0] * cfg.multisine.frequencies[0], rtol=1e-9)
+    assert cfg.multisine.frequencies[0] <= 1.01 and cfg.multisine.frequencies[-1] >= 99.0
 
 
 def test_broadband_amplitudes_respect_limits_on_a_rigid_plant_with_friction():
@@ -107,11 +107,11 @@ def test_broadband_amplitudes_respect_limits_on_a_rigid_plant_with_friction():
     room = (kin.Q_MIN[6] + cfg.limit_margin, kin.Q_MAX[6] - cfg.limit_margin)
     assert room[0] - 0.05 < probe.q[:, 6].min() and probe.q[:, 6].max() < room[1] + 0.05
     # The lowest line stays above friction: the joint follows it (its velocity line is there).
-    n = int(round(cfg.period / TS_PROBE))
+    n = int(round(cfg.multisine.period / TS_PROBE))
     seg = slice(1000, 1000 + n)
     measured = 2 * np.abs(np.fft.rfft(probe.dq[seg, 6])) / n
-    k0 = cfg.harmonics[0]
-    reference_line = probe.amplitudes[0] * cfg.frequencies[0]
+    k0 = cfg.multisine.harmonics[0]
+    reference_line = probe.amplitudes[0] * cfg.multisine.frequencies[0]
     assert measured[k0] == pytest.approx(reference_line, rel=0.2)
 
 
@@ -128,13 +128,13 @@ def test_cartesian_broadband_stays_in_the_sphere_and_below_the_speed():
 
 def test_paper_design_unchanged():
     cfg = ProbeConfig(design='paper')
-    np.testing.assert_allclose(cfg.frequencies, np.arange(1.0, 11.0), rtol=1e-3)
-    np.testing.assert_array_equal(cfg.line_weights, np.ones(10))
-    np.testing.assert_array_equal(cfg.phases, np.linspace(0, np.pi, 10))
+    np.testing.assert_allclose(cfg.multisine.frequencies, np.arange(1.0, 11.0), rtol=1e-3)
+    np.testing.assert_array_equal(cfg.multisine.line_weights, np.ones(10))
+    np.testing.assert_array_equal(cfg.multisine.phases, np.linspace(0, np.pi, 10))
     probe = ProbeRuntime(ProbeConfig(duration=10.0, design='paper'))
     probe.tick(0.0, Q0, np.zeros(7))
     t = np.arange(probe.segment_ticks) * TS_PROBE
-    arg = np.outer(t, cfg.frequencies) + cfg.phases
+    arg = np.outer(t, cfg.multisine.frequencies) + cfg.multisine.phases
     taper_free = slice(600, probe.segment_ticks - 600)
     np.testing.assert_array_equal(probe._shape[taper_free, 0], np.sin(arg).sum(axis=1)[taper_free])
     assert probe.meta()['excitation']['design'] == 'paper'

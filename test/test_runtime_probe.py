@@ -7,7 +7,8 @@ import pytest
 from ifir_ros.core.robot import kinematics as kin
 from ifir_ros.core.errors import InputError
 from ifir_ros.runtime.lockstep import run_probe
-from ifir_ros.runtime.probe import ProbeConfig, ProbeRuntime, icosahedron_axes
+from ifir_ros.core.signals.excitation import icosahedron_axes
+from ifir_ros.runtime.probe import ProbeConfig, ProbeRuntime
 from plant_doubles import DecoupledPlant
 
 Q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 2.5])   # joint 7 near its upper limit 3.0159
@@ -47,9 +48,9 @@ def test_joint_amplitude_respects_position_and_velocity_limits():
 def test_frequencies_and_phases_as_in_the_paper():
     cfg = ProbeConfig(design='paper')
     # Uniformly spaced in [1, 10] rad/s as the paper, snapped (< 0.1 %) to an exact common period.
-    np.testing.assert_allclose(cfg.frequencies, np.arange(1.0, 11.0), rtol=1e-3)
-    np.testing.assert_allclose(np.diff(cfg.frequencies), 2 * np.pi / cfg.period)
-    np.testing.assert_allclose(cfg.phases, np.linspace(0, np.pi, 10))
+    np.testing.assert_allclose(cfg.multisine.frequencies, np.arange(1.0, 11.0), rtol=1e-3)
+    np.testing.assert_allclose(np.diff(cfg.multisine.frequencies), 2 * np.pi / cfg.multisine.period)
+    np.testing.assert_allclose(cfg.multisine.phases, np.linspace(0, np.pi, 10))
     assert cfg.duration == 180.0 and ProbeConfig(space='cartesian').duration == 60.0
 
 
@@ -126,11 +127,11 @@ def test_multisine_is_exactly_periodic_on_the_sample_grid():
     import numpy as np
     from ifir_ros.runtime.probe import ProbeConfig, ProbeRuntime
     cfg = ProbeConfig(duration=20.0, design='paper')
-    assert abs(cfg.period / 0.001 - round(cfg.period / 0.001)) < 1e-9
-    assert abs(cfg.period / 0.005 - round(cfg.period / 0.005)) < 1e-9
-    np.testing.assert_allclose(cfg.frequencies, np.linspace(1.0, 10.0, 10), rtol=1e-3)
+    assert abs(cfg.multisine.period / 0.001 - round(cfg.multisine.period / 0.001)) < 1e-9
+    assert abs(cfg.multisine.period / 0.005 - round(cfg.multisine.period / 0.005)) < 1e-9
+    np.testing.assert_allclose(cfg.multisine.frequencies, np.linspace(1.0, 10.0, 10), rtol=1e-3)
     probe = ProbeRuntime(cfg)
     shape = probe._shape[:, 0]
-    P = int(round(cfg.period / 0.001))
+    P = int(round(cfg.multisine.period / 0.001))
     inner = slice(1000, len(shape) - P - 1000)       # away from the fade-in and fade-out
     np.testing.assert_allclose(shape[inner], shape[P:][inner], atol=1e-12)

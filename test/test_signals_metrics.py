@@ -1,4 +1,5 @@
-"""Signals' peak/band properties; NRMSE, improvement and DFT gain/phase against closed forms."""
+"""Signals' peak/band properties and the probe multisine's derivative; NRMSE, improvement and
+DFT gain/phase against closed forms."""
 import numpy as np
 import pytest
 from scipy import signal as sps
@@ -6,46 +7,23 @@ from scipy import signal as sps
 from ifir_ros.core.signals import profiles as signals
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.signals.metrics import bode_points, dft_gain_phase, improvement_pct, nrmse
+from ifir_ros.core.signals.excitation import multisine_shape
+from ifir_ros.runtime.probe import ProbeConfig
 
 
-def _dense_t(T=200.0, ts=1e-3):
-    return np.arange(0.0, T, ts)
-
-
-def test_multisine_peak_band_and_derivatives():
-    t = _dense_t()
-    ms = signals.Multisine.from_band(0.3)
-    np.testing.assert_allclose(ms.frequencies, np.arange(1.0, 11.0))
-    np.testing.assert_allclose(ms.phases, np.linspace(0, np.pi, 10))
-    x = ms.position(t)
-    assert np.max(np.abs(x)) <= 0.3
-    assert np.max(np.abs(x)) >= 0.8 * 0.3          # the bound is not wildly conservative
-    np.testing.assert_allclose(signals.multisine(t, 0.3), x)
-    # Derivatives against central differences.
+@pytest.mark.parametrize('design', ['paper', 'broadband'])
+def test_probe_multisine_derivative_matches_central_differences(design):
+    """The probe's multisine (the one implementation, core.signals.excitation.multisine_shape) returns the
+    time derivative of its sum, for the paper's equal lines and the broadband design's weighted
+    ones. Bound: the central difference's truncation error h^2 / 6 sum_i a_i w_i^3, doubled for
+    the round-off of the phases at t up to 2 pi."""
+    cfg = ProbeConfig(design=design)
+    w, phases, weights = cfg.multisine.frequencies, cfg.multisine.phases, cfg.multisine.line_weights
+    t = np.arange(0.0, 2 * np.pi, 1e-3)
+    _, ds = multisine_shape(t, w, phases, weights)
     h = 1e-5
-    tt = t[:2000]
-    np.testing.assert_allclose(ms.velocity(tt), (ms.position(tt + h) - ms.position(tt - h)) / (2 * h),
-                               atol=1e-6)
-    np.testing.assert_allclose(ms.acceleration(tt), (ms.velocity(tt + h) - ms.velocity(tt - h)) / (2 * h),
-                               atol=1e-5)
-    np.testing.assert_allclose(signals.multisine_velocity(tt, 0.3), ms.velocity(tt))
-
-
-def test_multisine_spectrum_in_band():
-    ts, T = 0.01, 2 * np.pi * 20           # 20 periods of the 1 rad/s fundamental
-    t = np.arange(0, T, ts)
-    x = signals.multisine(t, 1.0, n_sines=4, w_min=2.0, w_max=5.0, seed=3)
-    X = np.abs(np.fft.rfft(x))
-    w = 2 * np.pi * np.fft.rfftfreq(t.size, ts)
-    top = np.sort(w[np.argsort(X)[-4:]])
-    np.testing.assert_allclose(top, [2.0, 3.0, 4.0, 5.0], atol=0.06)
-    assert np.max(np.abs(x)) <= 1.0
-
-
-def test_multisine_seed_phases_random_in_range():
-    ms = signals.Multisine.from_band(1.0, seed=1)
-    assert np.all((ms.phases >= 0) & (ms.phases <= np.pi))
-    assert not np.allclose(ms.phases, np.linspace(0, np.pi, 10))
+    fd = (multisine_shape(t + h, w, phases, weights)[0] - multisine_shape(t - h, w, phases, weights)[0]) / (2 * h)
+    np.testing.assert_allclose(ds, fd, rtol=0, atol=2 * h ** 2 / 6 * np.sum(weights * w ** 3))
 
 
 def test_step_sinusoid_vector_amplitude():

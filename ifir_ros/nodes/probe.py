@@ -1,5 +1,4 @@
-# probe.py - the probing node (rclpy adapter over ProbeRuntime + RecordWriter)
-"""Probe node ``probe``: closed-loop PD tracking of the paper's multisine position reference.
+"""Probe node ``probe``: closed-loop PD tracking of a multisine position reference (the paper's lines or the broadband design).
 
 Ticks at 1 kHz on every ``franka/joint_states`` message (the bridge's lockstep_period_ticks must be
 1 in lockstep), publishes ``effort_controller/commands``, records u, y, q, dq, tau into a kill-safe

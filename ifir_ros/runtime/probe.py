@@ -1,4 +1,3 @@
-# probe.py - closed-loop PD tracking of the paper's multisine position reference, recorded at 1 kHz
 """Probe runtime: generates the training data (u, y) of the paper's probing experiments.
 
 Joint space: q_ref = q_c + A * sum_i a_i sin(w_i t + phi_i) on the probed joint(s), the others held
@@ -19,46 +18,16 @@ import json
 import numpy as np
 
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.signals.excitation import flat_velocity_weights, harmonic_lines, schroeder_phases
+from ifir_ros.core.signals.excitation import MultisineDesign, icosahedron_axes, multisine_shape
 from ifir_ros.core.robot.pose_task import TASK_GAIN_DEFAULTS, TaskGains, pose_task_torque
 from ifir_ros.core.validation import broadcast_vector, positive
-from ifir_ros.runtime.controller import load_kinematics
+from ifir_ros.runtime.controller_config import load_kinematics
 
-__all__ = ['ProbeConfig', 'ProbeRuntime', 'icosahedron_axes', 'multisine_shape']
+__all__ = ['ProbeConfig', 'ProbeRuntime']
 
 TS_PROBE = 0.001
-_PERIOD_GRID = 0.01   # [s] the multisine period is a multiple of this
 # Recorded time [s] when ProbeConfig.duration is not set, as the paper's probing experiments.
 DEFAULT_DURATION = {'joint': 180.0, 'cartesian': 60.0}
-DESIGNS = ('paper', 'broadband')
-
-
-def icosahedron_axes():
-    """The six axes of a regular icosahedron: evenly spread unit directions, shape (6, 3)."""
-    phi = (1.0 + np.sqrt(5.0)) / 2.0
-    axes = np.array([[0, 1, phi], [0, -1, phi], [1, phi, 0], [-1, phi, 0], [phi, 0, 1],
-                     [phi, 0, -1]], dtype=float)
-    return axes / np.linalg.norm(axes, axis=1, keepdims=True)
-
-
-def multisine_shape(t, w, phases, weights=1.0):
-    """Multisine of relative line amplitudes ``weights`` and its time derivative at times t.
-
-    Parameters
-    ----------
-    t : (N,) ndarray [s]
-    w, phases : (n,) ndarray [rad/s], [rad]
-    weights : float or (n,) ndarray
-        a_i; 1 gives the unit-amplitude multisine (multiplying by 1 is exact, so the sum is the
-        same to the bit).
-
-    Returns
-    -------
-    s, ds : (N,) ndarray
-        sum_i a_i sin(w_i t + phi_i) and sum_i a_i w_i cos(w_i t + phi_i) [1/s].
-    """
-    arg = np.outer(np.asarray(t, float), w) + phases
-    return (np.sin(arg) * weights).sum(axis=1), (np.cos(arg) * (w * weights)).sum(axis=1)
 
 
 def _taper(t, T, width):
@@ -149,6 +118,7 @@ class ProbeConfig:
     taper_time: float = 0.5
     payload: str = 'unknown'
     kinematics: object = field(default=None, repr=False, compare=False)
+    multisine: MultisineDesign = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         kin = load_kinematics(self.kinematics)
@@ -163,16 +133,16 @@ class ProbeConfig:
         set_('joints', joints)
         if self.duration is None:
             set_('duration', DEFAULT_DURATION[self.space])
-        for key in ('duration', 'w_min', 'w_max', 'limit_margin', 'velocity_fraction', 'radius',
+        for key in ('duration', 'limit_margin', 'velocity_fraction', 'radius',
                     'cartesian_speed_max', 'taper_time'):
             set_(key, positive(key, getattr(self, key)))
         if not 0.0 <= float(self.tracking_margin) < 1.0:
             raise InputError('tracking_margin', 'must be in [0, 1)')
-        if self.w_max < self.w_min:
-            raise InputError('w_max', 'must be >= w_min')
-        if not isinstance(self.n_sines, (int, np.integer)) or self.n_sines < 1:
-            raise InputError('n_sines', 'must be an integer >= 1')
-        self._check_design()
+        multisine = MultisineDesign(self.design, self.n_sines, self.w_min, self.w_max,
+                                    self.broadband_lines, self.broadband_w_min, self.broadband_w_max)
+        for key in ('w_min', 'w_max', 'broadband_w_min', 'broadband_w_max'):
+            set_(key, getattr(multisine, key))
+        set_('multisine', multisine)
         if self.amplitude is not None:
             set_('amplitude', positive('amplitude', self.amplitude))
         set_('settle_time', float(self.settle_time))
@@ -182,72 +152,6 @@ class ProbeConfig:
                        ('orientation_kp', 3), ('orientation_kd', 3), ('nullspace_kp', 7),
                        ('nullspace_kd', 7)):
             set_(key, broadcast_vector(key, getattr(self, key), n))
-
-    def _check_design(self):
-        if self.design not in DESIGNS:
-            raise InputError('design', f'expected one of {DESIGNS}, got {self.design!r}')
-        if self.design == 'broadband':
-            if not isinstance(self.broadband_lines, (int, np.integer)) or self.broadband_lines < 1:
-                raise InputError('broadband_lines', 'must be an integer >= 1')
-            for key in ('broadband_w_min', 'broadband_w_max'):
-                object.__setattr__(self, key, positive(key, getattr(self, key)))
-            if self.broadband_w_max < self.broadband_w_min:
-                raise InputError('broadband_w_max', 'must be >= broadband_w_min')
-            self.harmonics   # raises InputError when the band holds too few lines
-
-    @property
-    def period(self):
-        """Common period T of the multisine [s], a whole number of 10 ms (so of every sample grid).
-
-        The paper's frequencies, uniformly spaced by dw in [w_min, w_max], repeat every 2 pi/dw
-        (6.283 s for 10 sines in [1, 10] rad/s), which is no whole number of samples. Snapping T to
-        10 ms makes the excitation exactly periodic at 1 kHz and at the controller rate, so one
-        period shifted is an instrument with independent noise (instrumental-variable VRFT). The
-        broadband lines are harmonics of 2 pi / T with T = 2 pi / broadband_w_min on the same grid.
-        """
-        if self.design == 'broadband':
-            return max(round(2 * np.pi / self.broadband_w_min / _PERIOD_GRID), 1) * _PERIOD_GRID
-        dw = (self.w_max - self.w_min) / (self.n_sines - 1) if self.n_sines > 1 else self.w_min
-        return max(round(2 * np.pi / dw / _PERIOD_GRID), 1) * _PERIOD_GRID
-
-    @property
-    def harmonics(self):
-        """(n,) int: each line's number of cycles per period T."""
-        if self.design == 'broadband':
-            return harmonic_lines(self.broadband_w_min, self.broadband_w_max, self.broadband_lines,
-                                  self.period)
-        w0 = 2 * np.pi / self.period
-        k = np.maximum(np.round(np.linspace(self.w_min, self.w_max, self.n_sines) / w0), 1)
-        return k.astype(int)
-
-    @property
-    def frequencies(self):
-        """(n,) excitation frequencies [rad/s]: the design's grid snapped to 2 pi k/T."""
-        return self.harmonics * (2 * np.pi / self.period)
-
-    @property
-    def line_weights(self):
-        """(n,) relative line amplitudes: 1 (paper) or w_1 / w_i (broadband: flat velocity)."""
-        if self.design == 'broadband':
-            return flat_velocity_weights(self.frequencies)
-        return np.ones(self.n_sines)
-
-    @property
-    def phases(self):
-        """(n,) phase shifts [rad]: uniform in [0, pi] (paper) or Schroeder's (broadband)."""
-        if self.design == 'broadband':
-            return schroeder_phases(self.harmonics, self.line_weights * self.frequencies)
-        return np.linspace(0.0, np.pi, self.n_sines)
-
-    def channel_phases(self, channel, n_channels):
-        """Phases of probed channel ``channel`` of ``n_channels``, distinct so joints do not move
-        in unison: the paper's phase order rolled by the channel, or the broadband signal shifted
-        by channel/n_channels of a period (a time shift keeps its crest factor)."""
-        if self.design == 'broadband':
-            return np.mod(self.phases + 2 * np.pi * self.harmonics * channel / n_channels,
-                          2 * np.pi)
-        return np.roll(self.phases, channel)
-
 
 class ProbeRuntime:
     """The probe at 1 kHz: ``tick(t, q, dq, tau_measured) -> tau (7,)`` until ``done``.
@@ -289,9 +193,9 @@ class ProbeRuntime:
         channels = len(self._idx) if cfg.space == 'joint' else 1
         s = np.zeros((t.size, channels))
         ds = np.zeros((t.size, channels))
-        w, weights = cfg.frequencies, cfg.line_weights
+        w, weights = cfg.multisine.frequencies, cfg.multisine.line_weights
         for c in range(channels):
-            s0, ds0 = multisine_shape(t, w, cfg.channel_phases(c, channels), weights)
+            s0, ds0 = multisine_shape(t, w, cfg.multisine.channel_phases(c, channels), weights)
             s[:, c], ds[:, c] = g * s0, g * ds0 + dg * s0
         return s, ds
 
@@ -416,10 +320,10 @@ class ProbeRuntime:
             'joints': list(cfg.joints) if cfg.space == 'joint' else list(self.kin.JOINT_NAMES),
             'excitation': {
                 'type': 'multisine_position_pd', 'design': cfg.design,
-                'n_sines': int(cfg.frequencies.size),
-                'frequencies_rad_s': cfg.frequencies.tolist(), 'phases_rad': cfg.phases.tolist(),
-                'line_weights': cfg.line_weights.tolist(),
-                'period_s': cfg.period, 'w_min': band[0], 'w_max': band[1],
+                'n_sines': int(cfg.multisine.frequencies.size),
+                'frequencies_rad_s': cfg.multisine.frequencies.tolist(), 'phases_rad': cfg.multisine.phases.tolist(),
+                'line_weights': cfg.multisine.line_weights.tolist(),
+                'period_s': cfg.multisine.period, 'w_min': band[0], 'w_max': band[1],
                 'amplitude_per_sine': None if self.amplitudes is None else self.amplitudes.tolist(),
                 'duration_s': cfg.duration, 'taper_s': cfg.taper_time,
                 'directions': None if self.directions is None else self.directions.tolist(),

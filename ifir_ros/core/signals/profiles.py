@@ -1,19 +1,17 @@
-"""Excitation and reference signals, as functions of a time vector t (N,) [s].
+"""Reference profiles of the evaluation, as functions of a time vector t (N,) [s].
+
+(The probe's multisine excitation is designed in :mod:`.excitation`.)
 
 Each function returns an (N,) array for a scalar amplitude, or (N, nc) for an (nc,) amplitude
 (the same shape on every channel, scaled per channel).
 """
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from ifir_ros.core.errors import InputError
 
-__all__ = ['Multisine', 'multisine', 'multisine_velocity', 'step', 'sinusoid', 'sum_of_cosines',
-           'trapezoid']
-
-_ENVELOPE_GRID = 8192
+__all__ = ['step', 'sinusoid', 'sum_of_cosines', 'trapezoid']
 
 
 def _time(t):
@@ -37,112 +35,6 @@ def _band(w_min, w_max, n):
     if not (0.0 < w_min <= w_max and math.isfinite(w_max)):
         raise InputError('w_min', f'need 0 < w_min <= w_max, got [{w_min}, {w_max}]')
     return np.linspace(w_min, w_max, int(n))
-
-
-def _envelope_peak(w, phases):
-    """Upper bound of max_t |sum_k sin(w_k t + phi_k)| over all t.
-
-    |sum_k sin(w_k t + phi_k)| <= |sum_k exp(j((w_k - w_0) t + phi_k))| =: env(t), which for
-    uniformly spaced w is periodic in 2 pi / dw. Its maximum on a grid plus the Lipschitz
-    bound of env between grid points bounds the peak for every t, not just sampled ones.
-    """
-    if w.size == 1:
-        return 1.0
-    dw = w[1] - w[0]
-    if dw == 0.0:
-        return abs(np.sum(np.exp(1j * phases)))
-    tau = np.linspace(0.0, 2 * np.pi / dw, _ENVELOPE_GRID, endpoint=False)
-    env = np.abs(np.exp(1j * (np.outer(tau, w - w[0]) + phases)).sum(axis=1))
-    lipschitz = np.sum(np.abs(w - w[0]))
-    return float(env.max() + lipschitz * (tau[1] - tau[0]) / 2.0)
-
-
-@dataclass(frozen=True)
-class Multisine:
-    """x(t) = sum_k a sin(w_k t + phi_k) with equal amplitudes a (the paper's probe signal).
-
-    Attributes
-    ----------
-    amplitudes : (K,) ndarray
-        Per-sine amplitude (units of x).
-    frequencies : (K,) ndarray
-        w_k [rad/s].
-    phases : (K,) ndarray
-        phi_k [rad].
-    """
-
-    amplitudes: np.ndarray
-    frequencies: np.ndarray
-    phases: np.ndarray
-
-    @classmethod
-    def from_band(cls, amplitude, n_sines=10, w_min=1.0, w_max=10.0, phases=None, seed=None):
-        """Build a multisine whose peak over all t is at most ``amplitude``.
-
-        Parameters
-        ----------
-        amplitude : float
-            Peak bound of x (> 0).
-        n_sines : int
-            Number of sines, frequencies uniformly spaced in [w_min, w_max] rad/s.
-        phases : (n_sines,) array_like, optional
-            Given phases [rad]. Otherwise uniformly spaced in [0, pi] (paper), or uniform random
-            in [0, pi] when ``seed`` is given.
-        seed : int, optional
-        """
-        amplitude = float(amplitude)
-        if not (math.isfinite(amplitude) and amplitude > 0.0):
-            raise InputError('amplitude', f'must be finite and > 0, got {amplitude}')
-        w = _band(float(w_min), float(w_max), n_sines)
-        if phases is not None:
-            phi = np.asarray(phases, dtype=float)
-            if phi.shape != w.shape or not np.all(np.isfinite(phi)):
-                raise InputError('phases', f'expected {w.size} finite values')
-        elif seed is not None:
-            phi = np.random.default_rng(seed).uniform(0.0, np.pi, w.size)
-        else:
-            phi = np.linspace(0.0, np.pi, w.size)
-        a = amplitude / _envelope_peak(w, phi)
-        return cls(np.full(w.size, a), w, phi)
-
-    def _sum(self, t, derivative):
-        t = _time(t)
-        arg = np.outer(t, self.frequencies) + self.phases
-        gain = self.amplitudes * self.frequencies ** derivative
-        # d^n/dt^n sin(x) = sin(x + n pi / 2)
-        return np.sin(arg + derivative * np.pi / 2) @ gain
-
-    def position(self, t):
-        """(N,) ndarray: x(t)."""
-        return self._sum(t, 0)
-
-    def velocity(self, t):
-        """(N,) ndarray: dx/dt."""
-        return self._sum(t, 1)
-
-    def acceleration(self, t):
-        """(N,) ndarray: d^2x/dt^2."""
-        return self._sum(t, 2)
-
-
-def multisine(t, amplitude, n_sines=10, w_min=1.0, w_max=10.0, phases=None, seed=None):
-    """Multisine position x(t) with max |x| <= amplitude; see :meth:`Multisine.from_band`.
-
-    Returns
-    -------
-    (N,) ndarray
-    """
-    return Multisine.from_band(amplitude, n_sines, w_min, w_max, phases, seed).position(t)
-
-
-def multisine_velocity(t, amplitude, n_sines=10, w_min=1.0, w_max=10.0, phases=None, seed=None):
-    """Time derivative of :func:`multisine` with the same arguments.
-
-    Returns
-    -------
-    (N,) ndarray
-    """
-    return Multisine.from_band(amplitude, n_sines, w_min, w_max, phases, seed).velocity(t)
 
 
 def step(t, amplitude, t0=0.0):

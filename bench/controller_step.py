@@ -1,6 +1,9 @@
 """Per-step cost of the streaming controllers (figures printed, nothing asserted).
 
-Targets from the issue: iFIR SISO m=500 <= 20 us, MIMO 3x3 m=200 <= 40 us per step.
+Mean and p99 wall time of one ``step`` over 20000 calls with random inputs: the iFIR SISO (m=500)
+and MIMO 3x3 (m=200) controllers at 200 Hz, two PIDs at 1 kHz (SISO with derivative filter and
+clamp, 7x7), and the FR3 Jacobian. Targets printed beside them: iFIR SISO <= 20 us, MIMO <= 40 us,
+Jacobian <= 50 us per call.
 Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/controller_step.py
 """
 import os

@@ -8,7 +8,7 @@ tick jitter; messages lost (joint states the bridge published between two of its
 messages that this third subscriber did not receive; commands the controller published minus
 those the bridge received). Lockstep run (``--lockstep-duration`` s):
 real-time factor from the bridge's simulated time over wall time.
-Targets (issue): bridge p99 period error <= 0.5 ms, controller p99 jitter <= 1 ms, latency p99
+Targets: bridge p99 period error <= 0.5 ms, controller p99 jitter <= 1 ms, latency p99
 <= 1 ms, zero lost, lockstep >= 3x real time.
 
     .venv/bin/python bench/graph_timing.py [--duration 60] [--lockstep-duration 10] [--priority 0]

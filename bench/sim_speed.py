@@ -2,8 +2,9 @@
 
 Usage: ``python bench/sim_speed.py [--seconds 10] [--segments 10]``. Prints one line per case:
 the cost of ``Fr3Sim.step`` and of the bare ``mj_step``, in microseconds, and the real-time factor.
-The ``ideal`` plant is today's bridge default; ``effects`` switches on every plant effect (command
-delay, torque loop, filtered noisy dq, Gaz friction, elastic joint 7) with the rate limiter on.
+The ``ideal`` plant is the bridge parameter ``plant``'s default; ``effects`` switches on every
+plant effect (command delay, torque loop, filtered noisy dq, Gaz friction, elastic joint 7) with
+the rate limiter on.
 ``effects, reference`` is the same plant with the per-tick arithmetic in its Python reference
 instead of the compiled kernels (``sim_bridge/_tick.c``): the baseline of the kernels' speed-up,
 measured in the same run. Target: at least 50x real time for FR3 + strip on one core, with every

@@ -15,9 +15,9 @@ probe:
   ros__parameters:
     space: cartesian
     duration: 60.0                 # 1 min over six directions, as the paper
-    n_sines: 10
-    w_min: 1.0
-    w_max: 10.0
+    n_sines: 10                    # design: paper only (its ten lines in [1, 10] rad/s); the
+    w_min: 1.0                     # default design, broadband, takes its lines from broadband_lines,
+    w_max: 10.0                    # broadband_w_min and broadband_w_max instead
     radius: 0.05                   # within a 0.1 m diameter
     out_dir: probe_data
 
@@ -57,7 +57,7 @@ experiment:
     paper: {profiles: [random, trapezoid], pid: [1.108, 0.660], ifir: [0.358, 0.169], improvement_pct: [67.7, 74.5]}
     notes:
       - "No payload; pose cartesian_train (and cartesian_offset, 0.15 m or more away, for the operating-point test)."
-      - "Probing: PD tracking of the paper's multisine along the six icosahedron axes (evenly spread lines), 10 s each, within a 0.1 m diameter."
+      - "Probing: PD tracking of a multisine along the six icosahedron axes (evenly spread lines), 10 s each, within a 0.1 m diameter: by default (probe.design: broadband) 24 quasi-logarithmic harmonic lines in [1, 100] rad/s of equal velocity amplitude with Schroeder phases; with --set probe.design=paper the paper's ten equal lines in [1, 10] rad/s."
       - "Measurement noise: white 0.0005 rad/s on dq, as the joint experiments; libfranka's rate limiter on (its default)."
       - "PID: 3x3 symmetric PSD gains (diagonal for SISO per axis), fitted on the 200 Hz data and run at 1 kHz."
-      - "Orientation and null space held by a passive PD/damping task in both controllers (runtime/controller.py pose_task_torque)."
+      - "Orientation and null space held by a passive PD/damping task in both controllers (core/robot/pose_task.py pose_task_torque)."

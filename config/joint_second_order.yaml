@@ -22,9 +22,9 @@ probe:
     space: joint
     joints: [fr3_joint7]
     duration: 180.0                # 3 min as the paper
-    n_sines: 10
-    w_min: 1.0
-    w_max: 10.0
+    n_sines: 10                    # design: paper only (its ten lines in [1, 10] rad/s); the
+    w_min: 1.0                     # default design, broadband, takes its lines from broadband_lines,
+    w_max: 10.0                    # broadband_w_min and broadband_w_max instead
     out_dir: probe_data
 
 trainer:

@@ -10,10 +10,13 @@ pytest.importorskip('rclpy')
 
 from ifir_ros.core.controllers.spec import ControllerSpec  # noqa: E402
 from ifir_ros.experiment.config import find_experiment  # noqa: E402
-from ifir_ros.experiment import ros_runner  # noqa: E402
-from ifir_ros.experiment.ros_runner import (abort_tick, evaluate_ros, graph_sections,  # noqa: E402
-                                            run_experiment_ros)
-from ifir_ros.experiment.run import evaluate, load_setup, profile_tests, run_experiment  # noqa: E402
+from ifir_ros.experiment import ros_session  # noqa: E402
+from ifir_ros.experiment.ros_params import graph_sections  # noqa: E402
+from ifir_ros.experiment.ros_runner import evaluate_ros, run_experiment_ros  # noqa: E402
+from ifir_ros.experiment.ros_session import abort_tick  # noqa: E402
+from ifir_ros.experiment.evaluation import evaluate, profile_tests  # noqa: E402
+from ifir_ros.experiment.run import run_experiment  # noqa: E402
+from ifir_ros.experiment.setup_config import load_setup  # noqa: E402
 from ifir_ros.experiment_cli import main  # noqa: E402
 
 
@@ -78,7 +81,7 @@ def test_a_late_copy_of_a_reference_changes_nothing(noisy, tmp_path, monkeypatch
     # that arrives late would): it must neither open the next tick's gate nor stand in its place.
     # Before the fix the copy of boundary 0 (stamp 0 = "unstamped") did both, from tick 1 on.
     setup, cache, embedded = noisy
-    publish = ros_runner._Session._publish_reference
+    publish = ros_session.LockstepSession._publish_reference
 
     def with_late_copy(session, stamp, r):
         publish(session, stamp, r)
@@ -86,7 +89,7 @@ def test_a_late_copy_of_a_reference_changes_nothing(noisy, tmp_path, monkeypatch
         if previous is not None:
             publish(session, *previous)
         session.previous_reference = (stamp, r)
-    monkeypatch.setattr(ros_runner._Session, '_publish_reference', with_late_copy)
+    monkeypatch.setattr(ros_session.LockstepSession, '_publish_reference', with_late_copy)
     specs = cache[next(iter(cache))][1]
     bode = profile_tests(setup)[1]
     runs = [evaluate_ros(setup, name, specs[name], bode, str(tmp_path)) for name in ('pid', 'ifir')]

@@ -15,9 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 RANKS = {
     'ifir_ros.core.errors': 0,
     'ifir_ros.core.validation': 1,
-    'ifir_ros.core.probe_data': 2, 'ifir_ros.core.robot': 2, 'ifir_ros.core.controllers': 2,
-    'ifir_ros.core.vrft': 2,
-    'ifir_ros.core.signals': 3, 'ifir_ros.core.passivity': 3,
+    'ifir_ros.core.probe_data': 2, 'ifir_ros.core.robot': 2, 'ifir_ros.core.vrft': 2,
+    'ifir_ros.core.controllers': 3, 'ifir_ros.core.signals': 3, 'ifir_ros.core.passivity': 3,
     'ifir_ros.core.synthesis': 4, 'ifir_ros.core.prediction': 4,
     'ifir_ros.core.training': 5,
     'ifir_ros.core': 6,                   # the package docstring itself

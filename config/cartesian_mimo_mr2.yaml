@@ -26,6 +26,10 @@ trainer:
     ts: 0.005
     order: 200
     reference_model: {kind: second_order, wn: 25.0, zeta: 0.7}
+    # grid_M is only the exchange method's starting grid (the certificate covers all of [0, pi]
+    # whatever it is); 400 keeps the Cartesian 3x3 QP's sampled constraints few. rho0 scales the
+    # QP's box |H_k[i,j]| <= rho0 rho^k / nc, which must not bind: in the trained Cartesian
+    # controllers nc |H_k[i,j]| / rho^k reaches 1.26e3 N s/m, above the joints' 1e3, so 1e4 here.
     passivity: {enforce: true, grid_M: 400, rho0: 10000.0, rho: 0.995}
     baselines: [pid]
     pid: {ts: 0.001, fit_ts: 0.005}   # runs at 1 kHz; gains fitted on the 200 Hz data (rate-free gains)

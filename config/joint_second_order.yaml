@@ -32,6 +32,9 @@ trainer:
     ts: 0.005                      # iFIR at 200 Hz
     order: 500
     reference_model: {kind: second_order, wn: 10.0, zeta: 0.3}
+    # grid_M is only the exchange method's starting grid (the certificate covers all of [0, pi]
+    # whatever it is). rho0 scales the QP's box |H_k| <= rho0 rho^k, which must not bind: in the
+    # trained joint controllers |H_k| / rho^k stays below 13 Nm s/rad (Cartesian configs need 1e4).
     passivity: {enforce: true, grid_M: 1000, rho0: 1000.0, rho: 0.995}
     baselines: [pid, ifir_unconstrained]
     pid: {ts: 0.001, fit_ts: 0.005} # runs at 1 kHz on full-rate measurements, as the paper; gains

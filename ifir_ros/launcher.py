@@ -1,4 +1,3 @@
-# launcher.py - ``ifir_launch EXPERIMENT.yaml``: the node graph as supervised processes (no ros2 launch)
 """Start the bridge / controller / probe / trainer nodes an experiment YAML configures.
 
 The nodes run as processes of a `supervisor.Supervisor`. The launcher waits until every node's

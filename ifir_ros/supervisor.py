@@ -1,4 +1,3 @@
-# supervisor.py - node processes of one graph: environment, ROS domain, command line, start and stop
 """The one place that starts and stops node processes (launcher, ``ifir_experiment --ros``, the ROS
 tests and the graph benchmarks all use it).
 

@@ -49,7 +49,7 @@ from ifir_ros.core.signals.metrics import nrmse
 from ifir_ros.core.probe_data import ProbeData
 from ifir_ros.core.vrft.reference_model import ReferenceModel
 from ifir_ros.core.training.pipeline import train
-from ifir_ros.core.passivity.controller_certificate import verify_controller
+from ifir_ros.core.passivity.controller_certificate import certify_controller
 from ifir_ros.params.nodes import training_options
 from ifir_ros.runtime.controller import VelocityControllerRuntime
 from ifir_ros.runtime.controller_config import ControllerConfig
@@ -354,7 +354,7 @@ def test_passive_ifir_beats_the_vrft_pid_on_a_step(name, trained):
 
     ifir, pid = res.specs['ifir'], res.specs['pid']
     assert ifir.ts == 0.005 and ifir.order == 500 and pid.ts == 0.001
-    assert verify_controller(ifir).certified
+    assert certify_controller(ifir).certified
     # The state-space laws used for the stability analysis are the package's controllers.
     e = np.random.default_rng(3).standard_normal(600)
     e[0] = 0.0     # the PID takes e(-1) = e(0) at its first step (no kick); the state space 0

@@ -9,7 +9,7 @@ from ifir_ros.core.probe_data import ProbeData
 from ifir_ros.core.synthesis.passive_ifir import SynthesisOptions, synthesize_ifir
 from ifir_ros.core.synthesis.types import pack_theta
 from ifir_ros.core.training.pipeline import train
-from ifir_ros.core.passivity.controller_certificate import verify_controller
+from ifir_ros.core.passivity.controller_certificate import certify_controller
 from ifir_ros.experiment.report import margin_line
 
 from test_synthesis import mimo_gram
@@ -143,7 +143,7 @@ def test_the_pid_rule_asks_a_mimo_ifir_for_the_same_fraction_of_the_pids_damping
     eps = res.report['eps']
     assert eps['value'] == pytest.approx(2.0 * w[0])
     ifir = res.specs['ifir']
-    assert verify_controller(ifir).certified
+    assert certify_controller(ifir).certified
     F = F_on(np.asarray(ifir.H), np.linspace(0, np.pi, 257))
     L_inv = inverse_sqrt(2.0 * (kp + kp.T))
     relative = np.linalg.eigvalsh(np.einsum('ij,rjk,kl->ril', L_inv, F, L_inv))[:, 0]
@@ -174,4 +174,4 @@ def test_the_predicted_rule_passes_over_a_margin_the_box_cannot_hold():
     assert small['predicted_step_nrmse'] is not None
     assert eps['value'] == pytest.approx(0.5 * w[0])
     assert eps['margin_eigenvalues'] == pytest.approx(list(0.5 * w))
-    assert verify_controller(res.specs['ifir']).certified
+    assert certify_controller(res.specs['ifir']).certified

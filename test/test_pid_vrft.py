@@ -124,11 +124,11 @@ def test_bad_inputs():
 
 def test_mimo_passive_gains_pass_the_certificate_exactly():
     """Gains that want to be singular come out PSD with a tiny positive floor, so the PID file
-    passes verify_controller (an interior point alone leaves ~-1e-8 eigenvalues)."""
+    passes certify_controller (an interior point alone leaves ~-1e-8 eigenvalues)."""
     import numpy as np
     from ifir_ros.core.controllers.spec import ControllerSpec
     from ifir_ros.core.synthesis.passive_pid import synthesize_pid
-    from ifir_ros.core.passivity.controller_certificate import verify_controller
+    from ifir_ros.core.passivity.controller_certificate import certify_controller
     rng = np.random.default_rng(11)
     e = rng.normal(size=(4000, 3))
     kp_true = np.array([[2.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -1.0]])   # indefinite: binds
@@ -137,5 +137,5 @@ def test_mimo_passive_gains_pass_the_certificate_exactly():
     for k in (fit.kp, fit.ki, fit.kd):
         assert np.allclose(k, k.T) and np.linalg.eigvalsh(k)[0] > 0
     spec = ControllerSpec(kind='pid', ts=0.005, nc=3, kp=fit.kp, ki=fit.ki, kd=fit.kd)
-    assert verify_controller(spec).certified
+    assert certify_controller(spec).certified
     assert abs(fit.kp[0, 0] - 2.0) < 0.05

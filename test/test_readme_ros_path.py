@@ -284,7 +284,7 @@ def _line_graph(cwd, argv):
 
 def _probe_and_train(cwd, argv, env, name):
     """The probe-and-train line: Ctrl-C once the controller is written; what it leaves behind."""
-    from ifir_ros.core.passivity.controller_certificate import verify_controller
+    from ifir_ros.core.passivity.controller_certificate import certify_controller
     from ifir_ros.formats.controller_file import load_controller
     from ifir_ros.params.schema import load_parameter_file, node_section
     from ifir_ros.formats.probe_file import load_probe_data
@@ -303,7 +303,7 @@ def _probe_and_train(cwd, argv, env, name):
     assert np.array_equal(bag.u, data.u) and np.array_equal(bag.y, data.y)
     spec = load_controller(trained)
     assert spec.kind == 'ifir' and spec.order == ORDER and spec.ts == 0.005
-    assert spec.passivity['certified'] is True and verify_controller(spec).certified
+    assert spec.passivity['certified'] is True and certify_controller(spec).certified
 
 
 def _joint_reference():
@@ -348,7 +348,7 @@ def _run_controller(cwd, argv, env, name):
     """A controller line with the block's reference publisher beside it: the controller runs the
     file its line names, joint 7 follows the README's reference, Ctrl-C stops it."""
     import ros_support
-    from ifir_ros.core.passivity.controller_certificate import verify_controller
+    from ifir_ros.core.passivity.controller_certificate import certify_controller
     from ifir_ros.formats.controller_file import load_controller
     from ifir_ros.params.schema import load_parameter_file, node_section
     _, path, overrides = _line_graph(cwd, argv)
@@ -373,7 +373,7 @@ def _run_controller(cwd, argv, env, name):
     # The node runs the file its line names, resolved from the working directory.
     assert (file, mode) == (section['controller_file'], 'ifir')
     spec = load_controller(cwd / file)
-    assert spec.passivity['certified'] is True and verify_controller(spec).certified
+    assert spec.passivity['certified'] is True and certify_controller(spec).certified
     window = [rec.states[k][1][joint] for k in rec.states
               if TRACK_FROM * 1000 <= k <= TRACK_TO * 1000]
     assert len(window) > 0.5 * (TRACK_TO - TRACK_FROM) * 1000, len(window)

@@ -15,7 +15,7 @@ from ifir_ros.formats.probe_file import save_probe_data
 from ifir_ros.params.nodes import training_options
 from ifir_ros.core.training.pipeline import train
 from ifir_ros.formats.output_set import write_outputs
-from ifir_ros.core.passivity.controller_certificate import verify_controller
+from ifir_ros.core.passivity.controller_certificate import certify_controller
 
 PERIOD = 6.28  # s, a whole number of samples at 1 kHz and 200 Hz
 
@@ -69,7 +69,7 @@ def test_rigid_plant_gives_the_ideal_pi_and_certified_files(tmp_path):
     assert pid.ki[0][0] == pytest.approx(4.0, rel=0.1)
     ifir = result.specs['ifir']
     assert ifir.passivity['certified'] is True
-    assert verify_controller(ifir).certified
+    assert certify_controller(ifir).certified
     # The iFIR's static gain of the FIR part and its integral gain match the same PI.
     assert np.sum(np.asarray(ifir.H)) == pytest.approx(2.0, rel=0.1)
     assert np.asarray(ifir.Gamma)[0, 0] == pytest.approx(4.0, rel=0.15)

@@ -7,7 +7,7 @@ from ifir_ros.core.vrft import virtual_error as vrft
 from ifir_ros.core.probe_data import ProbeData
 from ifir_ros.core.vrft.reference_model import ReferenceModel
 from ifir_ros.core.training.pipeline import train
-from ifir_ros.core.passivity.controller_certificate import verify_controller
+from ifir_ros.core.passivity.controller_certificate import certify_controller
 
 from test_training import config, plant_data
 
@@ -22,7 +22,7 @@ def test_eps_rule_pid_sets_eps_to_the_fraction_of_the_pid_margin(data):
     margin = res.specs['pid'].passivity['bound']
     assert margin > 1.0                                  # kp ~ 2 on this plant: 2 kp ~ 4
     assert res.report['eps'] == {'rule': 'pid', 'value': pytest.approx(0.5 * margin)}
-    cert = verify_controller(res.specs['ifir'])
+    cert = certify_controller(res.specs['ifir'])
     assert cert.certified and cert.bound >= 0.5 * margin * (1 - 1e-3)
 
 
@@ -55,7 +55,7 @@ def test_eps_rule_predicted_keeps_the_candidate_with_the_lowest_predicted_step_n
     model = ReferenceModel.first_order(0.05)
     assert prediction.predicted_step_nrmse(plant, res.specs['ifir'], model, amplitude) == pytest.approx(min(scores))
     assert len(set(np.round(scores, 9))) == len(scores)      # the candidates differ
-    cert = verify_controller(res.specs['ifir'])
+    cert = certify_controller(res.specs['ifir'])
     assert cert.certified and cert.bound >= report['value'] * (1 - 1e-3)
 
 
@@ -125,7 +125,7 @@ def test_tc_prior_is_reported_and_trades_data_fit_for_the_prior(data):
     assert fit['objective'] <= fit['objective_with_prior']
     assert fit['objective'] >= plain.specs['ifir_unconstrained'].training['objective'] * (1 - 1e-9)
     assert not np.allclose(res.specs['ifir_unconstrained'].H, plain.specs['ifir_unconstrained'].H)
-    assert verify_controller(res.specs['ifir']).certified
+    assert certify_controller(res.specs['ifir']).certified
 
 
 def test_prediction_on_the_rigid_plant_equals_its_true_closed_loop(data):

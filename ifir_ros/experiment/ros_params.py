@@ -1,4 +1,3 @@
-# ros_params.py - the parameter file of one graph evaluation: bridge and controller sections
 """Bridge and controller parameters of one evaluation through the ROS graph.
 
 The sections configure the nodes as `evaluation.evaluate` configures the objects they wrap (simulator,

@@ -1,4 +1,3 @@
-# ros_runner.py - ``ifir_experiment --ros``: the identical experiment, evaluated through the ROS graph
 """Probe -> train -> evaluate where every evaluation runs ``ifir_bridge`` + ``ifir_controller`` as
 processes in lockstep and this process drives the reference over ROS topics.
 

@@ -1,4 +1,3 @@
-# ros_session.py - this process's side of one lockstep graph: it drives the reference and records
 """The ROS session of one evaluation: an rclpy node in the graph's domain that publishes the
 reference at every controller period boundary and records the bridge's states and the commands.
 

@@ -9,7 +9,7 @@ import os
 import numpy as np
 
 from ifir_ros.core.controllers.spec import ControllerSpec
-from ifir_ros.core.passivity.controller_certificate import verify_controller
+from ifir_ros.core.passivity.controller_certificate import certify_controller
 from ifir_ros.core.probe_data import ProbeData
 from ifir_ros.core.training.pipeline import train
 from ifir_ros.formats.controller_file import save_controller
@@ -66,7 +66,7 @@ def diagonal_spec(specs):
                               ki=diag([s.ki for s in specs]), kd=diag([s.kd for s in specs]),
                               derivative_filter_tau=first.derivative_filter_tau,
                               reference_model=first.reference_model, passivity={}, training=training)
-    spec.passivity = verify_controller(spec).to_dict()
+    spec.passivity = certify_controller(spec).to_dict()
     return spec
 
 

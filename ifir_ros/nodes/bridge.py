@@ -1,4 +1,3 @@
-# bridge.py - the simulated FR3 behind the franka_ros2 topics (rclpy adapter over BridgeCore + Fr3Sim)
 """Bridge node ``bridge``: runs `Fr3Sim` at 1 kHz and presents the franka_ros2 interface.
 
 Publishes every tick ``franka/joint_states`` (JointState; effort is tau_J, the measured joint

@@ -1,4 +1,3 @@
-# bridge_status.py - what the bridge's diagnostics say: per-window timing statistics and the level
 """The ``bridge`` diagnostics status, pure: `WindowStats` summarise one window's samples, and
 `diagnostic_level` turns the robot's state and that window into OK, WARN or ERROR.
 

@@ -1,4 +1,3 @@
-# common.py - helpers shared by the rclpy nodes: Schema -> ROS parameters, QoS profiles, main()
 """What every ifir_ros node does the same way.
 
 * `declare_schema` declares each parameter of a core `Schema` with a ParameterDescriptor (type,

@@ -1,4 +1,3 @@
-# controller.py - the velocity controller node (rclpy adapter over VelocityControllerRuntime)
 """Controller node ``controller``: loads a controller file, re-checks its passivity certificate and
 runs `VelocityControllerRuntime` at ``rate_hz``.
 

@@ -1,4 +1,3 @@
-# overrides.py - declare a node's parameter overrides, typing the empty lists rclpy cannot type
 """What ``automatically_declare_parameters_from_overrides=True`` does, for an empty list too.
 
 rclpy gives an override ``[]`` (``-p 'joints:=[]'``, ``baselines: []`` in a parameter file) the type

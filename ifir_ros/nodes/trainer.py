@@ -1,4 +1,3 @@
-# trainer.py - the training node (rclpy adapter over ifir_ros.core.training.pipeline)
 """Trainer node ``trainer``: trains on probe data when told and hands the result to the controller.
 
 Service ``~/train`` (std_srvs/Trigger) trains on the ``data`` parameter (or the last path announced

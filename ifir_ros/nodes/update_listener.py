@@ -1,4 +1,3 @@
-# update_listener.py - the controller/update subscription of the loader's worker process
 """The ``controller/update`` subscription, hosted in the controller loader's worker process.
 
 A realtime controller node does not subscribe to ``controller/update`` itself: taking a message

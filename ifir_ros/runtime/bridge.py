@@ -1,4 +1,3 @@
-# bridge.py - the pure logic of the simulator bridge node (command validation, hold, time modes)
 """Bridge core: what stands between the ``effort_controller/commands`` topic and `Fr3Sim`.
 
 Like franka_ros2's JointGroupEffortController, invalid commands (wrong length, non-finite, or a

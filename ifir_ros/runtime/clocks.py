@@ -1,4 +1,3 @@
-# scheduler.py - when the controller ticks and the bridge advances: the clocks of both time modes
 """Clock rules of the node graph, pure (no rclpy), shared by the nodes and the lockstep runner.
 
 Inputs are the times of what arrives (state stamps, reference stamps, wall-clock instants, commands);

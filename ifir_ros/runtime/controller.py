@@ -1,4 +1,3 @@
-# controller.py - the velocity controller runtime driven by the controller node and the embedded runner
 """Velocity controller runtime: what the law sees, whether it runs, which controller is in it.
 
 `VelocityControllerRuntime` is a plain object: the controller node converts messages to arrays and

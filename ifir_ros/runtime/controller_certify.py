@@ -2,10 +2,10 @@
 
 The controller node certifies every controller it loads, inline (`VelocityControllerRuntime.load`,
 ``swap``) or in the loader's worker (``runtime/loader.py``), with the package's one passivity check,
-``core/passivity/controller_certificate.verify_controller``. A file's own verdict is never trusted,
+``core/passivity/controller_certificate.certify_controller``. A file's own verdict is never trusted,
 only its grid resolution.
 """
-from ifir_ros.core.passivity.controller_certificate import verify_controller
+from ifir_ros.core.passivity.controller_certificate import certify_controller
 
 __all__ = ['certify_for_loading']
 
@@ -33,7 +33,7 @@ def certify_for_loading(spec, certify=None):
         cert = certify(spec.H, spec.Gamma)
     else:
         grid = int((spec.passivity or {}).get('grid') or 0)
-        cert = verify_controller(spec, grid=min(max(grid, MIN_GRID), MAX_GRID))
+        cert = certify_controller(spec, grid=min(max(grid, MIN_GRID), MAX_GRID))
     if not cert.certified:
         return False, (f'passivity certificate fails: min eig F = {cert.min_eig_F:.3g}, '
                        f'bound on [0, pi] = {cert.bound:.3g}')

@@ -1,4 +1,3 @@
-# loader.py - controller files read and certified in a worker process, off the control path
 """Controller loading off the control path.
 
 Reading a controller file (a YAML parse in Python: seconds for an order-20000 file) and re-checking

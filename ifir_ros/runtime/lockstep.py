@@ -1,4 +1,3 @@
-# lockstep.py - in-process lockstep runner: the simulator and the same runtime objects as the nodes
 """Lockstep closed loop without ROS: every 1 ms the simulator steps and the runtime gets the state;
 on the state that completes a control period the runtime ticks (the controller node's
 `LockstepClock` decides which) and its torque is held (zero-order hold) until the next tick.

@@ -1,5 +1,3 @@
-# scheduling.py - the Linux scheduling policy of a process's threads: realtime for the loops,
-# normal for everything that serves them
 """Scheduling policy per thread (Linux keeps the policy and the niceness per thread).
 
 `set_realtime_priority` of the nodes raises every thread of a node to SCHED_FIFO; the helpers here

@@ -1,4 +1,3 @@
-# record_writer.py - the probe's recording in a writer process, off the 1 kHz control path
 """Probe recording off the control path.
 
 `ProbeRecorder` writes a closed MCAP file, the bag's metadata and the ``.npz`` once per roll

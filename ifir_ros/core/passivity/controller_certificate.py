@@ -35,7 +35,7 @@ def _sym_min_eig(a):
     return float(np.linalg.eigvalsh(0.5 * (a + a.T))[0])
 
 
-def verify_controller(spec, grid=2 ** 16):
+def certify_controller(spec, grid=2 ** 16):
     """Certificate of a ``ControllerSpec`` computed from its coefficients alone (never from its file)."""
     if spec.kind == 'ifir':
         return certify(spec.H, spec.Gamma, grid=grid)

@@ -20,7 +20,7 @@ from ifir_ros.core.synthesis.passive_pid import synthesize_pid
 from ifir_ros.core.synthesis.passive_ifir import synthesize_ifir
 from ifir_ros.core.training.limits import check_training_inputs
 from ifir_ros.core.training.preparation import period_iv_gram, period_samples, prepare_signals
-from ifir_ros.core.passivity.controller_certificate import verify_controller
+from ifir_ros.core.passivity.controller_certificate import certify_controller
 
 __all__ = ['TrainingResult', 'train', 'train_checked', 'IV_RIDGE_FLOOR']
 
@@ -387,7 +387,7 @@ def _train_pid(run):
                                     'seconds': round(seconds, 4), 'solver': 'pid_vrft',
                                     'objective': float(fit.cost), 'fit_ts': fit_ts,
                                     'timings': {k: round(v, 5) for k, v in times.items()}})
-    spec.passivity = verify_controller(spec).to_dict()
+    spec.passivity = certify_controller(spec).to_dict()
     if pid.passive and not spec.passivity['certified']:
         raise SynthesisError(f'pid: the passive PID fit did not pass the passivity check '
                              f'(bound {spec.passivity["bound"]:.3g})')

@@ -53,19 +53,12 @@ class ProbeConfig:
         Probed joints (joint space); the others are held by PD.
     duration : float, optional
         Recorded time [s] (sum over segments); default `DEFAULT_DURATION` of the space.
-    design : {'paper', 'broadband'}
-        ``paper``: the paper's protocol, equal lines from ``n_sines``, ``w_min``, ``w_max``.
-        ``broadband``: quasi-logarithmic harmonic lines from ``broadband_lines``,
-        ``broadband_w_min``, ``broadband_w_max`` (`ifir_ros.core.signals.excitation`), amplitudes
-        proportional to 1/w (every line the same velocity), Schroeder phases of that flat velocity
-        spectrum; the period is 2 pi / broadband_w_min on the 10 ms grid.
-    n_sines, w_min, w_max : int, float, float
-        Paper design: n_sines frequencies uniformly spaced in [w_min, w_max] rad/s, phases
-        uniformly spaced in [0, pi].
-    broadband_lines, broadband_w_min, broadband_w_max : int, float, float
-        Broadband design: at least this many distinct lines in [w_min, w_max] rad/s. The default
-        band reaches 5 times the 20 rad/s bandwidth of the paper's first-order reference model
-        1/(0.05 s + 1), where its step still has content, and starts at the paper's lowest line.
+    design, n_sines, w_min, w_max, broadband_lines, broadband_w_min, broadband_w_max
+        The multisine: the paper's equal lines or the broadband design
+        (`ifir_ros.core.signals.excitation.MultisineDesign`, which ``multisine`` holds). The
+        default broadband band reaches 5 times the 20 rad/s bandwidth of the paper's first-order
+        reference model 1/(0.05 s + 1), where its step still has content, and starts at the
+        paper's lowest line.
     amplitude : float, optional
         Amplitude of a weight-1 line [rad] or [m] (every line in the paper design, the lowest in
         the broadband one); default: the largest that keeps the limits below.
@@ -93,13 +86,14 @@ class ProbeConfig:
     space: str = 'joint'
     joints: tuple = ('fr3_joint7',)
     duration: float = None
-    design: str = 'broadband'
-    n_sines: int = 10
-    w_min: float = 1.0
-    w_max: float = 10.0
-    broadband_lines: int = 24
-    broadband_w_min: float = 1.0
-    broadband_w_max: float = 100.0
+    # The multisine's fields, with MultisineDesign's defaults (the one place they are written).
+    design: str = MultisineDesign.design
+    n_sines: int = MultisineDesign.n_sines
+    w_min: float = MultisineDesign.w_min
+    w_max: float = MultisineDesign.w_max
+    broadband_lines: int = MultisineDesign.broadband_lines
+    broadband_w_min: float = MultisineDesign.broadband_w_min
+    broadband_w_max: float = MultisineDesign.broadband_w_max
     amplitude: float = None
     limit_margin: float = 0.3
     velocity_fraction: float = 0.4

@@ -9,7 +9,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.validation import finite_array, sample_time
@@ -264,6 +263,7 @@ def ifir_filter(H, Gamma, ts, e):
     -------
     u : ndarray, same shape as e
     """
+    from scipy import signal   # here, not at the top: importing it costs the nodes ~2 s of start-up
     H, Gamma = as_coefficients(H, Gamma)
     ts = sample_time(ts)
     e = finite_array(e, 'e')

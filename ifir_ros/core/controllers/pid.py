@@ -9,7 +9,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.validation import finite_array, sample_time
@@ -248,6 +247,7 @@ def pid_filter(kp, ki, kd, ts, e, derivative_filter_tau=0.0):
     -------
     u : ndarray, same shape as e
     """
+    from scipy import signal   # here, not at the top: importing it costs the nodes ~2 s of start-up
     kp, ki, kd = as_gains(kp, ki, kd)
     ts = sample_time(ts)
     tau = _check_tau(derivative_filter_tau)

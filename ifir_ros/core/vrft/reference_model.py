@@ -13,7 +13,6 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.validation import positive, signal_array
@@ -169,6 +168,7 @@ class ReferenceModel:
             Descending powers of z (= ascending powers of q^-1), a[0] = 1. Leading numerical-noise
             coefficients of b are set to exactly 0 so that the discrete delay is exact.
         """
+        from scipy import signal   # here, not at the top: importing it costs the nodes ~2 s of start-up
         ts = positive('ts', ts)
         self._check_poles_at(ts)
         numd, dend, _ = signal.cont2discrete((self.num, self.den), ts, method='zoh')
@@ -232,6 +232,7 @@ class ReferenceModel:
         -------
         y : ndarray, same shape as r
         """
+        from scipy import signal   # here, not at the top: importing it costs the nodes ~2 s of start-up
         r = signal_array(r, 'r', self.nc)
         b, a = self.discretize(ts)
         return signal.lfilter(b, a, r, axis=0)
@@ -292,6 +293,7 @@ class ReferenceModel:
         return r, valid
 
     def _exact_inverse(self, y, ts, initial_rest):
+        from scipy import signal   # here, not at the top: importing it costs the nodes ~2 s of start-up
         b, a = self.discretize(ts)
         d = int(np.argmax(b != 0))
         bb = np.trim_zeros(b[d:], 'b')
@@ -324,6 +326,7 @@ class ReferenceModel:
         # M_r^{-1} F would amplify the hold's half-sample error by tau/tau_f (a 50 % error on the
         # derivative action at tau_f = ts), whereas M_d^{-1} F_d inverts exactly the model that
         # ``simulate`` uses, up to the low-pass F_d.
+        from scipy import signal   # here, not at the top: importing it costs the nodes ~2 s of start-up
         b, a = self.discretize(ts)
         d = int(np.argmax(b != 0))
         bb = np.trim_zeros(b[d:], 'b')
@@ -358,6 +361,7 @@ def _anticausal_inverse(v, zeros):
     x[t] = g[t + k] / c with g = v / prod(1 - q / z_i), a stable filter in reversed time. Terminal
     values are taken as zero; the last k samples of x are lost (returned as 0).
     """
+    from scipy import signal   # here, not at the top: importing it costs the nodes ~2 s of start-up
     k = len(zeros)
     rev = np.real(np.poly(zeros))[::-1]                # prod(q - z_i), ascending powers of q
     rev = rev / rev[0]                                 # = prod(1 - q / z_i)

@@ -21,8 +21,13 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/ifir_experiment joint_nominal --out results/joint_nominal
 
+# The suite on one worker per core (test/conftest.py): the realtime tests one at a time on one of
+# them, the rest beside. The suite is CPU-bound (the ROS graphs spin), so more workers than cores
+# only add contention. Bytecode is written even where the environment says not to: each worker
+# would otherwise compile and assertion-rewrite the same sources again.
+TEST_WORKERS ?= $(shell nproc)
 test: $(STAMP)
-	$(BIN)/python -m pytest -q test
+	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q test -n $(TEST_WORKERS) --dist loadgroup
 
 bench: $(STAMP)
 	for b in bench/*.py; do case $$b in *soak*|*sensitivity*) continue;; esac; echo "== $$b"; $(BIN)/python $$b || exit 1; done

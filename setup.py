@@ -38,7 +38,8 @@ setup(
     ],
     extras_require={
         'ros': ['ros-jazzy-rclpy', 'ros-jazzy-common-interfaces', 'ros-jazzy-rmw-fastrtps-cpp'],
-        'test': ['pytest>=7', 'hypothesis>=6', 'pyvrft==1.2'],
+        # pytest-xdist: make test runs the suite on parallel workers (test/conftest.py says how).
+        'test': ['pytest>=7', 'hypothesis>=6', 'pyvrft==1.2', 'pytest-xdist>=3'],
     },
     zip_safe=False,
     maintainer='the ifir_ros project',

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip('rclpy')
+pytestmark = pytest.mark.realtime   # graphs on the wall clock: run one at a time (conftest.py)
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from std_msgs.msg import Float64MultiArray, String  # noqa: E402

@@ -73,6 +73,7 @@ def _latest_diag(s, since):
 
 
 # -- (a) an 8 MiB controller/update: refused by name, counted, and the loop keeps commanding -----
+@pytest.mark.realtime
 def test_an_oversized_update_is_refused_by_name_and_the_loop_keeps_commanding(tmp_path):
     """The bridge keeps its default 20 ms ``command_timeout`` (a real FR3's 20 lost packets): the
     message is received by the loader's worker process, so its size costs the loop nothing."""
@@ -115,6 +116,7 @@ def test_an_oversized_update_is_refused_by_name_and_the_loop_keeps_commanding(tm
 
 
 # -- (b) controller_file / pid_file set to a FIFO or /dev/zero: refused at the set --------------
+@pytest.mark.realtime
 def test_a_parameter_naming_a_non_regular_file_is_refused_at_the_set(tmp_path):
     fifo = tmp_path / 'fifo.yaml'
     os.mkfifo(fifo)
@@ -140,6 +142,7 @@ def test_a_parameter_naming_a_non_regular_file_is_refused_at_the_set(tmp_path):
 
 
 # -- (c) a load that takes longer than load_timeout: refused, worker replaced, loop commanding ---
+@pytest.mark.realtime
 def test_a_load_past_the_timeout_is_refused_and_the_parameter_set_back(tmp_path):
     slow = _slow_file(tmp_path / 'slow.yaml')
     other = tmp_path / 'other.yaml'

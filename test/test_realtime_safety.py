@@ -17,6 +17,7 @@ import pytest
 import yaml
 
 pytest.importorskip('rclpy')
+pytestmark = pytest.mark.realtime   # graphs on the wall clock: run one at a time (conftest.py)
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rcl_interfaces.srv import SetParameters, GetParameters  # noqa: E402

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip('rclpy')
+pytestmark = pytest.mark.realtime   # graphs on the wall clock: run one at a time (conftest.py)
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402

@@ -202,6 +202,7 @@ def _tracking(rec, v, tol=0.1):
     return lambda: bool(rec.states) and abs(rec.states[rec.last_tick()][1][6] - v) < tol
 
 
+@pytest.mark.realtime
 def test_bridge_paused_then_controller_killed_and_restarted(tmp_path, ros):
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from std_msgs.msg import String
@@ -277,6 +278,7 @@ def test_bridge_paused_then_controller_killed_and_restarted(tmp_path, ros):
         graph.close()
 
 
+@pytest.mark.realtime
 def test_probe_killed_mid_record_leaves_readable_bag_and_npz(tmp_path, ros):
     from ifir_ros.formats.probe_bag import read_probe_bag
     out = tmp_path / 'probe_out'

@@ -139,6 +139,7 @@ def _bridge_status(diags):
     return [s for m in diags for s in m.status if s.name == 'bridge']
 
 
+@pytest.mark.realtime
 def test_realtime_diagnostics_follow_the_abort_and_stamps_are_wall_time(tmp_path):
     params = write_params(tmp_path / 'p.yaml', {'bridge': {
         'time_mode': 'realtime', 'pose': 'joint_space', 'payload': 'none',

@@ -250,16 +250,27 @@ def test_passive_ifir_tracks_the_reference_better_than_the_vrft_pid():
     assert nrmse(y_ifir, target) < 0.85 * nrmse(y_pid, target)
 
 
-def test_mimo3_deep_cuts_and_pruning_match_the_plain_exchange_method():
+MIMO3_OPTIONS = dict(eps=1e-3, rho0=2.0, rho=0.95, max_rounds=80)
+
+
+@pytest.fixture(scope='module')
+def mimo3_plain_exchange():
+    """The 3x3 fit of the mimo3 tests and its plain exchange method's result (eigenvector cuts,
+    deep_cut=0, every row kept): the reference two tests compare with, and the slowest solve of
+    this file, so it is solved once."""
+    g = mimo_gram(nc=3, m=40, n=4000, seed=4)
+    return g, synthesize_ifir(g, SynthesisOptions(method='dual', deep_cut=0.0, prune_rounds=0,
+                                                  **MIMO3_OPTIONS))
+
+
+def test_mimo3_deep_cuts_and_pruning_match_the_plain_exchange_method(mimo3_plain_exchange):
     """3x3, m=40, strongly non-passive fit (min eig F about -6.9): the default loop (deep cuts,
     pruned rows) certifies in fewer rounds and reaches the plain exchange method's optimum
     (deep_cut=0, every row kept) to 1e-4 relative cost; both satisfy Theorem 1's sampled LMIs,
     checked here with LAPACK eigenvalues on the sample grid."""
-    g = mimo_gram(nc=3, m=40, n=4000, seed=4)
-    opts = dict(eps=1e-3, rho0=2.0, rho=0.95, max_rounds=80, method='dual')
+    g, slow = mimo3_plain_exchange
     free = synthesize_ifir(g, SynthesisOptions(enforce_passivity=False))
-    slow = synthesize_ifir(g, SynthesisOptions(deep_cut=0.0, prune_rounds=0, **opts))
-    fast = synthesize_ifir(g, SynthesisOptions(**opts))
+    fast = synthesize_ifir(g, SynthesisOptions(method='dual', **MIMO3_OPTIONS))
     assert free.certificate.min_eig_F < -1.0
     assert slow.status == fast.status == 'certified'
     assert certify(fast.H, fast.Gamma).certified                      # independent re-check
@@ -273,15 +284,13 @@ def test_mimo3_deep_cuts_and_pruning_match_the_plain_exchange_method():
     np.testing.assert_array_equal(fast.Gamma, fast.Gamma.T)
 
 
-def test_mimo3_interior_point_reaches_the_exchange_optimum_and_theorem1():
+def test_mimo3_interior_point_reaches_the_exchange_optimum_and_theorem1(mimo3_plain_exchange):
     """The interior-point method on exact 3x3 cones and the plain exchange method (eigenvector
     cuts, every row kept) solve the same Theorem 1 problem by different algorithms: same cost to
     1e-4 relative; the IPM's controller meets the sampled LMIs (LAPACK eigenvalues) and the box
     bounds, Gamma is symmetric PSD, and an independent certify() passes."""
-    g = mimo_gram(nc=3, m=40, n=4000, seed=4)
-    opts = dict(eps=1e-3, rho0=2.0, rho=0.95, max_rounds=80)
-    ipm = synthesize_ifir(g, SynthesisOptions(method='ipm', **opts))
-    cuts = synthesize_ifir(g, SynthesisOptions(method='dual', deep_cut=0.0, prune_rounds=0, **opts))
+    g, cuts = mimo3_plain_exchange
+    ipm = synthesize_ifir(g, SynthesisOptions(method='ipm', **MIMO3_OPTIONS))
     assert ipm.status == cuts.status == 'certified' and ipm.solver == 'ipm'
     assert ipm.objective == pytest.approx(cuts.objective, rel=1e-4)
     assert certify(ipm.H, ipm.Gamma).certified

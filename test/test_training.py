@@ -171,7 +171,7 @@ def test_pid_fitted_at_200_hz_runs_at_1_khz_with_the_same_gains():
 
 def test_training_runs_blas_on_one_thread(monkeypatch):
     """Small dense kernels run ~3x faster on one OpenBLAS thread: train() pins it during the solve."""
-    from threadpoolctl import threadpool_info
+    from threadpoolctl import threadpool_info, threadpool_limits
     import ifir_ros.core.training.pipeline as training
     seen = []
     real = training.synthesize_ifir
@@ -181,5 +181,9 @@ def test_training_runs_blas_on_one_thread(monkeypatch):
         return real(gram, options, margin=margin)
 
     monkeypatch.setattr(training, 'synthesize_ifir', spy)
-    train(plant_data(seconds=20.0), config(baselines=[]))
+    # Two threads around the call (make test exports OPENBLAS_NUM_THREADS=1), so only train()'s
+    # own pin can make the spy see one.
+    with threadpool_limits(limits=2, user_api='blas'):
+        assert all(p['num_threads'] == 2 for p in threadpool_info() if p['user_api'] == 'blas')
+        train(plant_data(seconds=20.0), config(baselines=[]))
     assert seen and all(n == 1 for threads in seen for n in threads)

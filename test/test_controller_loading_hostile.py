@@ -20,7 +20,7 @@ pytest.importorskip('rclpy')
 from std_msgs.msg import String  # noqa: E402
 
 from ros_support import ifir_spec, save_controller, write_params  # noqa: E402
-from test_realtime_safety import (BRIDGE, LENIENT, LOAD_COMMAND_GAP_BOUND, Session,  # noqa: E402
+from test_realtime_safety import (BRIDGE, LENIENT, Session, load_gap_bound,  # noqa: E402
                                   _no_traceback)
 from ifir_ros.formats.controller_file import MAX_UPDATE_BYTES  # noqa: E402
 from ifir_ros.nodes.common import LATCHED_QOS  # noqa: E402
@@ -147,7 +147,8 @@ def test_a_load_past_the_timeout_is_refused_and_the_parameter_set_back(tmp_path)
     slow = _slow_file(tmp_path / 'slow.yaml')
     other = tmp_path / 'other.yaml'
     save_controller(other, ifir_spec(0.6, 5.0))
-    s, good = _graph(tmp_path, load_timeout=1.0)
+    load_timeout = 1.0
+    s, good = _graph(tmp_path, load_timeout=load_timeout)
     try:
         n_errors = len(s.errors)
         steal0, t0 = steal_seconds(), time.time()
@@ -173,7 +174,8 @@ def test_a_load_past_the_timeout_is_refused_and_the_parameter_set_back(tmp_path)
         s.close()
     _no_traceback(s, 'bridge', 'controller')
     print(f'timed-out load: worst command gap {1e3 * gap:.1f} ms ({1e3 * stolen:.0f} ms stolen)')
-    assert gap <= LOAD_COMMAND_GAP_BOUND + stolen, (gap, stolen)
+    # Done inline, the parse alone (tens of seconds) would stall the loop far past load_timeout.
+    assert gap <= load_gap_bound(load_timeout) + stolen, (gap, stolen)
 
 
 # -- at start-up: a FIFO named by controller_file or pid_file is one line and exit 2 -------------

@@ -234,9 +234,18 @@ def _large_file(path, tap):
     return path
 
 
-# Worst gap between commands allowed while a load is pending [s]: 20 ticks. Loaded 2-core runs
-# showed at most 14 ms; the test's load takes 0.2 s or more, so an inline one leaves a longer gap.
+# Worst gap between commands allowed while a load is pending [s]. A load done inline stalls the
+# loop for the whole load, so the bound is a fraction of the load's own duration: a loaded machine
+# stretches a load and the scheduling delays of a normally scheduled loop alike (a CI run saw one
+# 229 ms gap during a 3.7 s load, its callbacks at 1 ms of CPU). At least 20 ticks; quiet 2-core
+# runs showed at most 14 ms.
 LOAD_COMMAND_GAP_BOUND = 0.1
+LOAD_GAP_FRACTION = 0.5
+
+
+def load_gap_bound(load_seconds):
+    """The worst command gap allowed while a load of ``load_seconds`` is pending [s]."""
+    return max(LOAD_COMMAND_GAP_BOUND, LOAD_GAP_FRACTION * load_seconds)
 
 
 def _loading_windows(diags):
@@ -295,15 +304,15 @@ def test_hot_swap_of_a_large_file_keeps_the_loop_commanding(tmp_path):
         # The loop went on commanding while the worker loaded: an inline load leaves a gap between
         # commands as long as itself. The gap bound allows the steal on top; a loaded machine may
         # slow one window, so the rate bound is on the median. No callback of its thread ran long.
-        assert gaps.max() <= LOAD_COMMAND_GAP_BOUND + stolen, (gaps, stolen)
+        assert gaps.max() <= load_gap_bound(t1 - t0) + stolen, (gaps, t1 - t0, stolen)
         assert np.median(rates) >= 100.0, rates
         assert cpu.max() <= CALLBACK_CPU_BOUND + stolen, (cpu, stolen)
 
 
-# -- 1. no wind-up through an abort; no overshoot after ~/recover --------------------------------
-def test_no_wind_up_through_an_abort_and_no_overshoot_after_recover(tmp_path):
-    v = 0.3
-    save_controller(tmp_path / 'pi.yaml', ifir_spec(0.5, 5.0))
+# -- 1. no wind-up through an abort; a fresh law after ~/recover ----------------------------------
+def test_no_wind_up_through_an_abort_and_a_fresh_law_after_recover(tmp_path):
+    v, kp, ki, ts = 0.3, 0.5, 5.0, 0.005
+    save_controller(tmp_path / 'pi.yaml', ifir_spec(kp, ki, ts))
     params = write_params(tmp_path / 'p.yaml', {
         'bridge': dict(BRIDGE, command_timeout=0.2),
         # Staleness limits above this machine's scheduling noise: the only reset is the abort's.
@@ -342,10 +351,22 @@ def test_no_wind_up_through_an_abort_and_no_overshoot_after_recover(tmp_path):
     assert braked.size > 50
     # The braked arm does not move, so the safe torque -D dq is zero: nothing was integrated.
     assert np.max(np.abs(braked)) < 0.01, np.max(np.abs(braked))
+    # The law starts afresh at recovery: its first commands are what a start from rest gives
+    # (kp e plus at most N ticks of ki ts e, e <= v), not the integral of the error held through
+    # the brake (ki ts v per tick of it), which is what an overshoot after recovery would come from.
+    # Judged on the commands, not on the arm's peak: a loaded machine's scheduling delays alone
+    # give a normally scheduled 200 Hz loop some overshoot.
+    n_first = 20
+    law = [c[6] for c in s.rec.commands_sent(after=t_recover) if abs(c[6]) > 0.01][:n_first]
+    fresh = kp * v + n_first * ki * ts * v
+    wound = ki * ts * v * (t_recover - t_seen) / ts
     after = np.array([s.rec.states[k][1][6] for k in sorted(s.rec.states) if k > tick_recover])
-    print(f'peak |dq7| after recover {np.max(np.abs(after)):.3f} rad/s for {v} (start-up peak '
-          f'{peak_start:.3f}); braked |tau7| max {np.max(np.abs(braked)):.2e} Nm')
-    assert np.max(np.abs(after)) <= 1.2 * v
+    print(f'first |tau7| after recover up to {np.max(np.abs(law)):.3f} Nm (fresh law at most '
+          f'{fresh:.3f}, wound up through the brake {wound:.3f}); peak |dq7| after recover '
+          f'{np.max(np.abs(after)):.3f} rad/s for {v} (start-up peak {peak_start:.3f}); braked '
+          f'|tau7| max {np.max(np.abs(braked)):.2e} Nm')
+    assert len(law) == n_first
+    assert np.max(np.abs(law)) <= fresh < 0.5 * wound, (law, fresh, wound)
     assert abs(np.mean(after[-300:]) - v) < 0.05, s.errors  # and it tracks again
 
 

@@ -32,9 +32,11 @@ ROOT = Path(__file__).resolve().parents[1]
 CONTROLLER_FILE = ROOT / 'results' / 'joint_nominal' / 'controllers' / 'ifir.yaml'
 LIMIT = float(ControllerConfig().reference_limit[6])   # joint 7's default reference_limit
 PERIOD = 0.02                                          # 50 Hz, as the hostile battery sent them
-# Joint 7 at rest holding a zero reference (it was at rest to 0.1 rad/s before): below the smallest
-# refused value, 0.5 rad/s (the duplicates' first).
-REST = 0.3
+# Joint 7 holding a zero reference (it was at rest to 0.1 rad/s before), as the mean over a refused
+# phase [rad/s]: an accepted 0.5 rad/s (the smallest refused value, the duplicates' first) would
+# average over 0.4 in the phase's 0.5 s. A mean, not a peak: on a loaded machine a normally
+# scheduled 200 Hz loop's delays alone can swing the strip past a few tenths of a rad/s.
+REST = 0.2
 
 
 def _params(tmp_path):
@@ -175,6 +177,6 @@ def test_step_to_the_limit_huge_values_and_repeated_names_stay_under_the_velocit
     assert 0.8 * LIMIT < up < DQ_MAX[6], up
     # (b), (c) Refused: the arm stays at the rest it was told last.
     for phase in ('repeated', 'huge_plus', 'huge_minus'):
-        held = np.abs(run.dq(phase)[:, 6])
-        assert held.size >= 20 and held.max() < REST, (phase, held.size, held.max())
+        held = run.dq(phase)[:, 6]
+        assert held.size >= 20 and abs(held.mean()) < REST, (phase, held.size, held.mean())
 

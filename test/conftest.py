@@ -26,7 +26,7 @@ import pytest
 import ifir_ros.supervisor as supervisor
 
 # Module fixtures that take seconds or more, each shared by several tests of its module.
-SHARED_FIXTURES = ('route', 'noisy', 'trained', 'mimo3_plain_exchange')
+SHARED_FIXTURES = ('route', 'noisy', 'nominal', 'trained', 'mimo3_plain_exchange')
 
 
 def _worker():

@@ -101,10 +101,18 @@ def results(path, out, *flags):
     return json.loads((out / 'results.json').read_text())
 
 
+@pytest.fixture(scope='module')
+def nominal(tmp_path_factory):
+    """(the shortened experiment's file, its embedded results.json): the reference both attempts
+    below compare with (the embedded run is deterministic; the graph's is what may vary)."""
+    tmp = tmp_path_factory.mktemp('nominal')
+    path = shortened_nominal(tmp)
+    return path, results(path, tmp / 'embedded')
+
+
 @pytest.mark.parametrize('attempt', [0, 1], ids=['first', 'again'])
-def test_ros_evaluation_gives_the_embedded_numbers(tmp_path, attempt):
-    path = shortened_nominal(tmp_path)
-    embedded = results(path, tmp_path / 'embedded')
+def test_ros_evaluation_gives_the_embedded_numbers(nominal, tmp_path, attempt):
+    path, embedded = nominal
     ros = results(path, tmp_path / 'ros', '--ros')
     (row_e,), (row_r,) = embedded['rows'], ros['rows']
     assert row_r['stable'] == row_e['stable'] == {'pid': True, 'ifir': True, 'ifir_unconstrained': None}

@@ -3,8 +3,10 @@ files that route installs: launch descriptions and the franka_ros2 effort contro
 
 The route: a venv made with ``--system-site-packages``, ``pip install -r requirements.txt``,
 ``python -m colcon build`` from that venv, then the executables of ``install/ifir_ros/lib/ifir_ros``.
-This machine has no /opt/ros and no apt ROS: the ``ros-jazzy-*`` wheels stand in for ROS and PyPI's
-numpy / scipy / pyyaml for the apt packages package.xml names (what rosdep installs). ``launch``
+This machine has no /opt/ros and no apt ROS: the suite's own ``ros-jazzy-*`` wheels stand in for
+/opt/ros/jazzy, found as ``setup.bash`` would make them (PYTHONPATH and LD_LIBRARY_PATH, outside the
+route's venv), and PyPI's numpy / scipy / pyyaml / matplotlib for the apt packages package.xml names
+(what rosdep installs). ``launch``
 cannot be installed here, so the launch files are read with ``ast``, never imported.
 """
 import ast
@@ -30,8 +32,8 @@ REPO = Path(__file__).resolve().parents[1]
 LAUNCH_FILES = sorted((REPO / 'launch').glob('*.launch.py'))
 EFFORT_YAML = REPO / 'config' / 'franka' / 'effort_controller.yaml'
 FR3_YAML = REPO / 'config' / 'franka' / 'fr3_controller.yaml'
-# What a Jazzy machine provides through /opt/ros/jazzy: PyPI wheels of the same packages stand in
-# for it where the system Python cannot import rclpy (installed into the route's venv).
+# What a Jazzy machine provides through /opt/ros/jazzy: where the system Python cannot import rclpy,
+# the suite's wheels of these packages stand in for it (`_ros_underlay`).
 ROS_STAND_IN = ('ros-jazzy-rclpy', 'ros-jazzy-common-interfaces', 'ros-jazzy-rmw-fastrtps-cpp')
 APT_TO_PYPI = {'python3-yaml': 'pyyaml'}   # apt name -> PyPI name where they differ
 # '*.so': the route compiles the simulator's kernels itself (an in-place build of this checkout
@@ -354,6 +356,11 @@ def test_controller_node_takes_prefixed_joint_names():
 
 
 # ------------------------------------------------------------------ the install route itself
+# The environment `_ros_underlay` gives the route where the system Python has no ROS (set once by
+# the ``route`` fixture, for every command of the route).
+_UNDERLAY = {}
+
+
 def _route_env():
     """The caller's environment without what points into this checkout or another venv.
 
@@ -364,9 +371,57 @@ def _route_env():
             if p and not Path(p).resolve().is_relative_to(REPO)]
     if path:
         env['PYTHONPATH'] = os.pathsep.join(path)
+    for name, value in _UNDERLAY.items():
+        env[name] = os.pathsep.join([value] + ([env[name]] if env.get(name) else []))
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     return env
+
+
+def _distributions_of(roots):
+    """The installed distributions ``roots`` need, with everything they require, by name."""
+    from importlib import metadata
+    from packaging.requirements import Requirement
+    found, todo = {}, list(roots)
+    while todo:
+        name = todo.pop()
+        key = name.lower().replace('_', '-')
+        if key in found:
+            continue
+        try:
+            found[key] = dist = metadata.distribution(name)
+        except metadata.PackageNotFoundError:
+            continue   # an optional extra's package, not installed here
+        for text in dist.requires or ():
+            requirement = Requirement(text)
+            if requirement.marker is None or requirement.marker.evaluate({'extra': ''}):
+                todo.append(requirement.name)
+    return found
+
+
+def _ros_underlay(root):
+    """What ``source /opt/ros/jazzy/setup.bash`` gives a ROS machine, from the ROS wheels this
+    suite runs on: a directory of their Python packages (and of what they require that the system
+    Python lacks: apt's python3-lark, -empy, -catkin-pkg on a ROS machine) for PYTHONPATH, and their
+    shared libraries for LD_LIBRARY_PATH. The route's venv then finds ROS where a ROS machine has
+    it, outside the venv, and pip installs only what requirements.txt names."""
+    site = Path(next(p for p in sys.path if p.endswith('site-packages') and Path(p, 'rclpy').is_dir()))
+    base = getattr(sys, '_base_executable', sys.executable)
+    listing = 'import importlib.metadata as m; print("\\n".join(d.metadata["Name"] for d in m.distributions()))'
+    system = {name.lower().replace('_', '-') for name in subprocess.run(
+        [base, '-c', listing], capture_output=True, text=True, cwd='/', check=True).stdout.split()}
+    underlay = root / 'opt_ros_jazzy'
+    underlay.mkdir()
+    for key, dist in _distributions_of(ROS_STAND_IN).items():
+        # The bootstrapper's .pth re-executes python with LD_LIBRARY_PATH, set below instead.
+        if key in system or key == 'ros-wheels-bootstrapper':
+            continue
+        for top in {Path(f).parts[0] for f in dist.files or () if not str(f).startswith('..')}:
+            if (site / top).exists() and not (underlay / top).exists():
+                (underlay / top).symlink_to(site / top)
+    libs = [str(site.parents[2] / 'lib')] + sorted(str(d) for d in site.glob('ros_*.libs'))
+    return {'PYTHONPATH': str(underlay), 'LD_LIBRARY_PATH': os.pathsep.join(libs),
+            '_ROS_WHEELS_BOOTSTRAP_COMPLETE': '1'}
 
 
 def _importable(python, module):
@@ -393,9 +448,10 @@ def route(tmp_path_factory):
     log = []
     base = getattr(sys, '_base_executable', sys.executable)
     _run([base, '-m', 'venv', '--system-site-packages', venv], log)
-    stand_ins = [pypi for module, pypi in apt_python_packages().items() if not _importable(python, module)]
     if not _importable(python, 'rclpy'):
-        stand_ins += ROS_STAND_IN
+        _UNDERLAY.update(_ros_underlay(root))
+        log.append(f'         ROS from {_UNDERLAY["PYTHONPATH"]} (the wheels of this suite)')
+    stand_ins = [pypi for module, pypi in apt_python_packages().items() if not _importable(python, module)]
     log.append(f'         stand-ins for the system: {" ".join(stand_ins) or "none"}')
     # One pip run for the stand-ins and requirements.txt; --no-compile: byte-compiling the
     # installed packages is most of pip's time here and tells nothing about the route.

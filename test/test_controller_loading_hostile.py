@@ -104,7 +104,7 @@ def test_an_oversized_update_is_refused_by_name_and_the_loop_keeps_commanding(tm
         # An update under the bound still goes through the worker and swaps.
         update.publish(String(data=small.read_text()))
         assert s.patrol(0.3, 300.0, until=lambda: 'from update' in s.graph.log('controller'))
-        assert s.track(0.3)
+        assert s.track_back(0.3)
         assert all(e == '' for e in s.errors[n_errors:]), s.errors
         assert s.graph.procs.dead() is None
     finally:

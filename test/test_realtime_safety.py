@@ -62,6 +62,7 @@ class Session:
         self.rec = Recorder(self.graph)
         self.errors = []
         self.diags = []
+        self.q_home = None   # joint 7 at the first `track`
         node.create_subscription(String, 'franka/error', lambda m: self.errors.append(m.data),
                                  LATCHED_QOS)
         node.create_subscription(DiagnosticArray, 'diagnostics', self._diag, DIAGNOSTICS_QOS)
@@ -100,6 +101,8 @@ class Session:
     def track(self, v, tol=0.1, seconds=30.0):
         """Drive v until joint 7 tracks it to ``tol``; an abort that the machine's load caused
         before the fault under test is recovered (it is not what the test is about)."""
+        if self.q_home is None:
+            self.q_home = self.q7()
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             if self.errors and self.errors[-1]:
@@ -107,6 +110,12 @@ class Session:
             if self.drive(v, 1.0, until=lambda: abs(self.dq7() - v) < tol):
                 return True
         return False
+
+    def track_back(self, speed, tol=0.1):
+        """`track` at ``speed`` towards where joint 7 was at the first `track`: after `patrol`
+        (up to 1.2 rad out), onward could reach its position limit before a loaded machine has
+        settled the loop."""
+        return self.track(speed if self.q7() < self.q_home else -speed, tol)
 
     def dq7(self):
         return self.rec.states[self.rec.last_tick()][1][6] if self.rec.states else 0.0
@@ -289,7 +298,7 @@ def test_hot_swap_of_a_large_file_keeps_the_loop_commanding(tmp_path):
             s.patrol(0.3, 0.6, until=lambda: False)  # the diagnostics window that holds the swap
             windows.append((source, t0, t1, s.controller_diags(since=t0), steal_seconds() - steal0))
         assert all(e == '' for e in s.errors[n_errors:]), s.errors
-        assert s.track(0.3)  # the new law tracks
+        assert s.track_back(0.3)  # the new law tracks
     finally:
         s.close()
     _no_traceback(s, 'bridge', 'controller')

@@ -153,6 +153,28 @@ def threads_compare():
     print(f'  BLAS threads (SISO solve, best of 2): 1 thread {out[1]} s, 2 threads {out[2]} s')
 
 
+def whole_training(nc, seconds, m):
+    """What ``ifir_train`` waits for on the synthetic record: `train` with the trainer's defaults
+    (the VRFT PID, the band-gain price, the eps selection by prediction; no unconstrained
+    baseline), all of it, and the parts that repeat a synthesis."""
+    from ifir_ros.core.probe_data import ProbeData
+    from ifir_ros.core.training.pipeline import train
+    from ifir_ros.params.nodes import training_options
+    u, y = simulate(nc, seconds)
+    options = training_options({'order': m, 'ts': TS, 'baselines': ['pid']})
+    t0 = time.perf_counter()
+    res = train(ProbeData(u=u, y=y, ts=1 / FS), options)
+    wall = time.perf_counter() - t0
+    report, ifir = res.report, res.specs['ifir'].training
+    eps, price = report['eps'], report.get('smoothness', {})
+    print(f'  whole training (train(): PID, price rule, eps selection): {report["seconds"]:.3f} s '
+          f'(wall {wall:.3f} s) | the iFIR file after {ifir["seconds"]:.3f} s, its last synthesis '
+          f'{ifir["synthesis_seconds"]:.3f} s; price rule {price.get("seconds", 0.0):.3f} s '
+          f'({len(price.get("candidates", []))} weights, took {price.get("hf_gain_weight")}); eps '
+          f'{eps["rule"]}: {eps.get("seconds", 0.0):.3f} s ({len(eps.get("candidates", []))} candidates'
+          + (f', fallback: {eps["fallback"]}' if 'fallback' in eps else '') + ')')
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument('--skip-osqp', action='store_true')
@@ -192,6 +214,7 @@ def main():
     if not args.skip_osqp:
         osqp_line(g, res, args.osqp_limit, 'SISO')
     threads_compare()
+    whole_training(1, 180.0, 500)
 
     print('== MIMO 3x3 m=200, N=12000 at 200 Hz (60 s of 1 kHz data)')
     tp, ex = prepare(3, 60.0, 200)
@@ -201,6 +224,7 @@ def main():
     print(f'  (a) dense-regressor lstsq: {td:.3f} s = {td / (t["gram"] + ru.timings["solve"]):.1f}x our gram + solve')
     if not args.skip_osqp:
         osqp_line(ex['gram'], res, args.osqp_limit, 'MIMO')
+    whole_training(3, 60.0, 200)
     simulated_cartesian(args.compare_exchange)
 
 
@@ -225,10 +249,11 @@ def simulated_cartesian(compare_exchange):
             tm = report['timings']
             stages = ', '.join(f'{k} {tm[k]:.4f}' for k in ('resample', 'virtual_error', 'gram', 'solve', 'cuts',
                                                             'certificate') if k in tm)
-            print(f'{setup.name} ({label}): total {report["seconds"]:.3f} s | {stages}')
+            print(f'{setup.name} ({label}): the iFIR file after {report["seconds"]:.3f} s, its last synthesis '
+                  f'{report.get("synthesis_seconds", report["seconds"]):.3f} s | {stages}')
             if 'eps_selection_seconds' in report:
-                print(f'    eps by the predicted rule: {report["eps_selection_seconds"]:.3f} s for every '
-                      'candidate synthesis and predicted step (the total above is the chosen one)')
+                print(f'    eps by the predicted rule: {report["eps_selection_seconds"]:.3f} s of it, every '
+                      'candidate synthesis and its predicted selection profile')
             print(f'    status {report["status"]}, solver {report["solver"]}, rounds {report["rounds"]}, '
                   f'cost {report["objective"]:.8g}')
 

@@ -1,4 +1,7 @@
-"""``ifir_train --data DATA --config EXPERIMENT.yaml --out OUT_DIR`` (docs/interfaces.md).
+"""``ifir_train --data DATA [--data DATA ...] --config EXPERIMENT.yaml --out OUT_DIR`` (docs/interfaces.md).
+
+Several ``--data`` records (payloads, poses) train one controller on the sum of their VRFT costs,
+each record one equal share (``core/training/records.py``).
 
 Exit 0 on success; on bad input (data, configuration, ``--out``) exit 2 with one line on stderr naming
 the offending field; exit 1 with one line when the synthesis itself fails (no certified controller)
@@ -18,7 +21,9 @@ from ifir_ros.formats.output_set import check_out_dir, write_outputs
 def build_parser():
     p = argparse.ArgumentParser(prog='ifir_train', description='Train passive iFIR (and baseline) '
                                 'velocity controllers from probe data by VRFT with certified passivity.')
-    p.add_argument('--data', required=True, help='probe data: .npz or rosbag2 directory')
+    p.add_argument('--data', required=True, action='append',
+                   help='probe data: .npz or rosbag2 directory; repeat it to train one controller '
+                        'on several records (each an equal share of the cost)')
     p.add_argument('--config', required=True, help='experiment parameter YAML (trainer section)')
     p.add_argument('--out', required=True, help='output directory for the controller files')
     p.add_argument('--quiet', action='store_true', help='no progress output')
@@ -31,10 +36,12 @@ def main(argv=None):
     try:
         check_out_dir(args.out)
         options = load_trainer_config(args.config).training
-        data = read_record(args.data)
-        check_training_inputs(data, options)   # a record too short or too large is named as such first
-        check_record(data)
-        result = train_checked(data, options, progress=progress)
+        records = [read_record(path) for path in args.data]
+        # A record too short or too large is named as such first, then what is wrong inside one.
+        for check in (lambda record: check_training_inputs(record, options), check_record):
+            for path, record in zip(args.data, records):
+                _named(path, len(records), check, record)
+        result = train_checked(records, options, progress=progress)
         paths = write_outputs(result, args.out)
     except InputError as exc:
         print(f'ifir_train: error: {exc}', file=sys.stderr)
@@ -51,6 +58,16 @@ def main(argv=None):
         for name, path in paths.items():
             progress(f'wrote {path}')
     return 0
+
+
+def _named(path, count, check, record):
+    """``check(record)``; of several records, an error names the record's path."""
+    try:
+        check(record)
+    except InputError as exc:
+        if count == 1:
+            raise
+        raise InputError(exc.field, f'{path}: {exc.message}') from None
 
 
 if __name__ == '__main__':

@@ -20,7 +20,7 @@ pytest.importorskip('rclpy')
 from std_msgs.msg import String  # noqa: E402
 
 from ros_support import ifir_spec, save_controller, write_params  # noqa: E402
-from test_realtime_safety import (BRIDGE, LENIENT, Session, load_gap_bound,  # noqa: E402
+from test_realtime_safety import (BRIDGE, LENIENT, RT, Session, load_gap_bound,  # noqa: E402
                                   _no_traceback)
 from ifir_ros.formats.controller_file import MAX_UPDATE_BYTES  # noqa: E402
 from ifir_ros.nodes.common import LATCHED_QOS  # noqa: E402
@@ -49,11 +49,14 @@ def _worst_gap(rec, after, before):
 
 
 def _graph(tmp_path, bridge=BRIDGE, **controller):
+    """Bridge and controller at SCHED_FIFO where the OS grants it, as on the robot: these cases
+    bound the command gaps a load or a refusal may cost, which a normally scheduled loop on a
+    loaded machine cannot hold whatever the code does (a suite run once saw 339 ms, 0 stolen)."""
     good = tmp_path / 'pi.yaml'
     save_controller(good, ifir_spec(0.5, 5.0))
     params = write_params(tmp_path / 'p.yaml', {
-        'bridge': bridge, 'controller': dict(LENIENT, controller_file=str(good),
-                                             diagnostics_period=0.1, **controller)})
+        'bridge': dict(bridge, **RT), 'controller': dict(LENIENT, controller_file=str(good),
+                                                         diagnostics_period=0.1, **RT, **controller)})
     s = Session(tmp_path, params)
     s.graph.start('bridge')
     s.graph.start('controller')

@@ -170,8 +170,8 @@ def test_the_predicted_rule_passes_over_a_margin_the_box_cannot_hold():
     eps = res.report['eps']
     assert 'fallback' not in eps and len(eps['candidates']) == 2
     small, large = eps['candidates']
-    assert large['predicted_step_nrmse'] is None and 1e4 * w[-1] > 1e3      # beyond the box: skipped
-    assert small['predicted_step_nrmse'] is not None
+    assert large['predicted_nrmse'] is None and 1e4 * w[-1] > 1e3      # beyond the box: skipped
+    assert small['predicted_nrmse'] is not None
     assert eps['value'] == pytest.approx(0.5 * w[0])
     assert eps['margin_eigenvalues'] == pytest.approx(list(0.5 * w))
     assert certify_controller(res.specs['ifir']).certified

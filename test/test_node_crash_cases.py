@@ -51,13 +51,42 @@ def _call_train(graph):
 
 
 def _set_data(graph, path):
+    """Set the trainer's data: one path (a string parameter) or a list of them."""
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
     client = graph.node.create_client(SetParameters, 'trainer/set_parameters')
     assert client.wait_for_service(timeout_sec=20)
+    value = [str(p) for p in path] if isinstance(path, list) else str(path)
     future = client.call_async(SetParameters.Request(
-        parameters=[Parameter('data', value=str(path)).to_parameter_msg()]))
+        parameters=[Parameter('data', value=value).to_parameter_msg()]))
     assert graph.spin_until(future.done, 20) and future.result().results[0].successful
+
+
+def test_the_trainer_trains_one_controller_on_a_list_of_records(tmp_path):
+    """data: [a, b] in the file trains on both (training.json names two conditions); a list set at
+    run time too, and a bad record in it is named by its path; the node stays up."""
+    import json
+    for name, J in (('long', 0.1), ('short', 0.25)):
+        save_probe_data(tmp_path / f'{name}.npz', plant_data(seconds=6.0, J=J))
+    good = plant_data(seconds=6.0)
+    save_probe_data(tmp_path / 'aborted.npz', ProbeData(good.u, good.y, good.ts,
+                                                        meta={'invalid': 'robot aborted'}))
+    out = tmp_path / 'controllers'
+    params = write_params(tmp_path / 'p.yaml', {'trainer': {
+        'order': 20, 'baselines': ['pid'], 'out_dir': str(out),
+        'data': [str(tmp_path / 'long.npz'), str(tmp_path / 'short.npz')]}})
+    graph = Graph(tmp_path, params)
+    try:
+        graph.start('trainer')
+        both = _call_train(graph)
+        conditions = len(json.loads((out / 'training.json').read_text())['data']['conditions'])
+        _set_data(graph, [tmp_path / 'short.npz', tmp_path / 'aborted.npz'])
+        bad = _call_train(graph)
+        assert graph.procs.dead() is None
+    finally:
+        graph.close()
+    assert both.success and conditions == 2, both.message
+    assert not bad.success and f'meta.invalid: {tmp_path / "aborted.npz"}' in bad.message, bad.message
 
 
 def test_bad_train_requests_are_answered_and_the_trainer_stays_up(tmp_path):

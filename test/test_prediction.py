@@ -276,3 +276,24 @@ def test_the_impedance_is_fitted_without_the_coulomb_term_and_the_model_keeps_it
     assert D_fit[0, 0] > 1.2 * d
     # The Coulomb force stays in the model, as the ARX fit found it.
     np.testing.assert_allclose(np.linalg.solve(model.B, model.friction), [[-Fc]], rtol=0.02)
+
+
+def test_the_predicted_command_is_the_controllers_and_its_figures_are_the_torque_figures():
+    """A P controller from rest on the ARX plant, the PID every plant period: the logged command
+    is kp (r - y) sample by sample (an independent recomputation from the output), its figures
+    are `torque_figures` of it, and the NRMSE is `predict_nrmse`'s."""
+    from ifir_ros.core.signals.metrics import torque_figures
+    rng = np.random.default_rng(1)
+    u = rng.standard_normal(6000)
+    plant = prediction.fit_arx(u[:, None], lti_output(u)[:, None], TS, order=2)
+    kp = 2.0
+    r = np.zeros((600, 1))
+    r[20:] = 1.0
+    spec = pid_spec(kp, 0.0, 0.0, ts=TS)
+    command = np.zeros_like(r)
+    y = prediction.simulate_closed_loop(plant, spec, r, command)
+    np.testing.assert_allclose(command, kp * (r - y), rtol=0, atol=1e-12)
+    model = ReferenceModel.first_order(0.05)
+    got = prediction.predict_loops(plant, {'p': spec}, {'step': r}, model)['step']['p']
+    assert (got['torque_rms'], got['torque_rate_rms']) == pytest.approx(torque_figures(command, TS), rel=1e-12)
+    assert got['nrmse'] == prediction.predict_nrmse(plant, {'p': spec}, {'step': r}, model)['step']['p']

@@ -275,9 +275,10 @@ def test_hot_swap_of_a_large_file_keeps_the_loop_commanding(tmp_path):
     big_param = _large_file(tmp_path / 'big_param.yaml', 2e-6)
     params = write_params(tmp_path / 'p.yaml', {
         # The shortest diagnostics window the node allows: a load of 0.25 s (what a fast machine
-        # takes for this file) still spans several windows.
-        'bridge': BRIDGE, 'controller': dict(LENIENT, controller_file=str(tmp_path / 'pi.yaml'),
-                                             diagnostics_period=0.05)})
+        # takes for this file) still spans several windows. At SCHED_FIFO where granted, as on the
+        # robot: the command gaps are bounded below.
+        'bridge': dict(BRIDGE, **RT), 'controller': dict(LENIENT, controller_file=str(tmp_path / 'pi.yaml'),
+                                                         diagnostics_period=0.05, **RT)})
     s = Session(tmp_path, params)
     windows = []
     try:

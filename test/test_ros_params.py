@@ -86,7 +86,10 @@ def test_demo_parameter_file_is_valid_for_every_node():
     for node, schema in schemas.items():
         section = node_section(doc, node)
         values = schema.validate(section, allow_unknown=ROS_BUILTIN)
-        assert all(values[name] == value for name, value in section.items()), node
+        # As given; a 'strings' parameter (the trainer's data) reads one path as a list of one.
+        as_given = {name: [value] if schema.get(name).type == 'strings' and isinstance(value, str) else value
+                    for name, value in section.items()}
+        assert all(values[name] == value for name, value in as_given.items()), node
 
 
 def test_controller_file_parameter_change_is_checked_before_the_swap(tmp_path):

@@ -1,12 +1,13 @@
-"""Signals' peak/band properties and the probe multisine's derivative; NRMSE, improvement and
-DFT gain/phase against closed forms."""
+"""Signals' peak/band properties and the probe multisine's derivative; NRMSE, improvement, torque
+figures and DFT gain/phase against closed forms."""
 import numpy as np
 import pytest
 from scipy import signal as sps
 
 from ifir_ros.core.signals import profiles as signals
 from ifir_ros.core.errors import InputError
-from ifir_ros.core.signals.metrics import bode_points, dft_gain_phase, improvement_pct, nrmse
+from ifir_ros.core.signals.metrics import (TORQUE_FIGURE_TS, bode_points, dft_gain_phase, improvement_pct,
+                                           nrmse, torque_figures)
 from ifir_ros.core.signals.excitation import multisine_shape
 from ifir_ros.runtime.probe import ProbeConfig
 
@@ -101,3 +102,33 @@ def test_dft_gain_phase_mimo_and_bode():
     np.testing.assert_allclose(p, [[-0.3, -1.2]] * 3, atol=2e-3)
     with pytest.raises(InputError, match='settle'):
         dft_gain_phase(t, t, ts, 0.1, settle=0.0)
+
+
+# -- torque figures ---------------------------------------------------------------------------------
+def test_torque_figures_of_a_sinusoid_are_its_closed_forms():
+    """A sin(w t) over whole periods, logged at 1 kHz: RMS about the mean A/sqrt(2); the rate,
+    a difference over T = 5 ms, RMS A (2 sin(w T / 2) / T) / sqrt(2). An offset changes neither."""
+    a, w, ts = 0.7, 2 * np.pi * 4.0, 0.001
+    t = np.arange(int(round(2.0 / ts))) * ts                 # eight periods
+    tau = 3.0 + a * np.sin(w * t)
+    rms, rate = torque_figures(tau[:, None], ts)
+    T = TORQUE_FIGURE_TS
+    assert rms == pytest.approx(a / np.sqrt(2), rel=1e-3)
+    # The rate's N - 1 differences of N = 400 samples miss one of the eight whole periods' samples:
+    # at most 2 / N off the closed form.
+    assert rate == pytest.approx(a * 2 * np.sin(w * T / 2) / T / np.sqrt(2), rel=2 / 400)
+
+
+def test_torque_figures_read_a_held_command_at_its_own_rate_and_pool_the_joints():
+    """A 200 Hz command held over 1 kHz samples reads as the 200 Hz samples themselves; two joints
+    pool as the vector norm (two equal columns: sqrt(2) times one)."""
+    rng = np.random.default_rng(3)
+    at_200 = rng.normal(size=400)
+    held = np.repeat(at_200, 5)
+    expected = (np.std(at_200), np.sqrt(np.mean((np.diff(at_200) / 0.005) ** 2)))
+    assert torque_figures(held[:, None], 0.001) == pytest.approx(expected, rel=1e-12)
+    assert torque_figures(at_200, 0.005) == pytest.approx(expected, rel=1e-12)
+    both = torque_figures(np.stack([held, held], axis=1), 0.001)
+    assert both == pytest.approx(tuple(np.sqrt(2) * np.array(expected)), rel=1e-12)
+    with pytest.raises(InputError, match='ts'):
+        torque_figures(held, 0.003)

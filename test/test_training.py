@@ -20,8 +20,8 @@ from ifir_ros.core.passivity.controller_certificate import certify_controller
 PERIOD = 6.28  # s, a whole number of samples at 1 kHz and 200 Hz
 
 
-def plant_data(seconds=40.0, noise=1e-4, seed=0, harmonics=tuple(range(1, 11))):
-    """Closed-loop P-probe of a rigid inertia J = 0.1 with viscous damping b = 0.2 at 1 kHz.
+def plant_data(seconds=40.0, noise=1e-4, seed=0, harmonics=tuple(range(1, 11)), J=0.1, b=0.2):
+    """Closed-loop P-probe of a rigid inertia J (0.1) with viscous damping b (0.2) at 1 kHz.
 
     The reference is a position multisine periodic in PERIOD (lines at ``harmonics`` of it, 0.05 rad
     each up to the tenth, falling as 1/k above); u = kp (q_ref - q) - kd dq.
@@ -34,7 +34,7 @@ def plant_data(seconds=40.0, noise=1e-4, seed=0, harmonics=tuple(range(1, 11))):
     amp = 0.05 * np.minimum(1.0, 10.0 / harm)
     q_ref = (amp * np.sin(np.outer(t, w) + np.linspace(0, np.pi, harm.size))).sum(axis=1)
     rng = np.random.default_rng(seed)
-    J, b, kp, kd = 0.1, 0.2, 20.0, 2.0
+    kp, kd = 20.0, 2.0
     q = dq = 0.0
     u = np.zeros(n)
     y = np.zeros(n)
@@ -50,9 +50,13 @@ def plant_data(seconds=40.0, noise=1e-4, seed=0, harmonics=tuple(range(1, 11))):
 
 
 def config(**values):
+    """Trainer options for the test plants. The fits are unpriced (``vrft.hf_gain_rule: fixed``,
+    weight 0) unless a test sets the rule: the tests built on them are about the fit itself
+    (test/test_smoothness.py tests the price)."""
     base = {'ts': 0.005, 'order': 20, 'baselines': ['pid', 'ifir_unconstrained'], 'pid': {'ts': 0.001},
             'passivity': {'eps': 1e-4}}
-    base.update(values)
+    vrft = {'hf_gain_rule': 'fixed', **values.pop('vrft', {})}
+    base.update(values, vrft=vrft)
     return training_options(base)
 
 
@@ -83,6 +87,8 @@ def test_rigid_plant_gives_the_ideal_pi_and_certified_files(tmp_path):
               'pid': PID_STAGES}
     for name, expected in stages.items():
         check_timing_breakdown(report['controllers'][name], expected, wall)
+    # What a user waits for: the whole run, the iFIR's share of it up to its file.
+    assert report['controllers']['ifir']['seconds'] <= report['seconds'] <= wall
 
 
 # Stages every iFIR's training.json timings name: the shared data preparation and Gram, then its own
@@ -93,15 +99,18 @@ PID_STAGES = ('resample', 'virtual_error', 'solve')
 
 
 def check_timing_breakdown(training, expected, wall):
-    """``timings`` is a breakdown of ``seconds``: each expected stage measured, summing to the total."""
+    """``timings`` is a breakdown of the controller's own synthesis (``synthesis_seconds`` for the
+    passive iFIR, whose ``seconds`` count the whole training up to it; ``seconds`` for the others):
+    each expected stage measured, summing to it."""
     timings = training['timings']
     assert set(expected) <= set(timings)
     for stage in expected:
         assert timings[stage] > 0, stage
     assert all(v >= 0 for v in timings.values())
-    # Stages are rounded to 1e-5 s and the total to 1e-4 s in the file.
-    assert sum(timings.values()) == pytest.approx(training['seconds'], abs=1e-4 + 1e-5 * len(timings))
-    assert training['seconds'] <= wall
+    own = training.get('synthesis_seconds', training['seconds'])
+    # Stages are rounded to 1e-5 s and the totals to 1e-4 s in the file.
+    assert sum(timings.values()) == pytest.approx(own, abs=1e-4 + 1e-5 * len(timings))
+    assert own <= training['seconds'] + 1e-4 <= wall + 1e-4
 
 
 def test_period_iv_removes_the_noise_bias_of_least_squares():

@@ -30,6 +30,8 @@ CHANGED = {
     'passivity.max_rounds': 7, 'passivity.method': 'ipm', 'passivity.lift_gap': 0.2,
     'vrft.inverse': 'fast_poles', 'vrft.fast_pole_tau': 0.002, 'vrft.prefilter': 'campi', 'vrft.iv': 'period',
     'vrft.resample': 'fir', 'vrft.regularization': 'tc', 'vrft.max_condition': 1e9,
+    'vrft.hf_gain_rule': 'pid', 'vrft.hf_gain_weight': 0.5, 'vrft.hf_band_start': 3.0,
+    'passivity.eps_selection_profile': 'step',
     'pid.ts': 0.002, 'pid.fit_ts': 0.004, 'pid.derivative_filter_tau': 0.01, 'pid.passive': False,
 }
 

@@ -37,26 +37,60 @@ def wide_data():
     return plant_data(seconds=30.0, harmonics=(1, 2, 3, 5, 8, 13, 21, 34, 60))
 
 
-def test_eps_rule_predicted_keeps_the_candidate_with_the_lowest_predicted_step_nrmse(wide_data):
+@pytest.mark.parametrize('profile', ['random_steps', 'step'])
+def test_eps_rule_predicted_keeps_the_candidate_with_the_lowest_predicted_nrmse(wide_data, profile):
     data = wide_data
     fractions = [0.25, 1.0, 3.0]
-    res = train(data, config(passivity={'eps': 1e-4, 'eps_rule': 'predicted', 'eps_fractions': fractions}))
+    res = train(data, config(passivity={'eps': 1e-4, 'eps_rule': 'predicted', 'eps_fractions': fractions,
+                                        'eps_selection_profile': profile}))
     margin = res.specs['pid'].passivity['bound']
     report = res.report['eps']
-    assert report['rule'] == 'predicted'
+    assert report['rule'] == 'predicted' and report['profile'] == profile
     tried = report['candidates']
     assert [c['eps'] for c in tried] == pytest.approx([f * margin for f in fractions])
-    # Each candidate's figure is what the prediction gives its controller, recomputed here for the
-    # chosen one; the chosen one is the lowest, and it is certified with its own eps.
-    scores = [c['predicted_step_nrmse'] for c in tried]
+    # Each candidate's figure is what the prediction gives its controller on the declared profile,
+    # recomputed here for the chosen one; the chosen one is the lowest, and it is certified with
+    # its own eps.
+    scores = [c['predicted_nrmse'] for c in tried]
     assert report['value'] == pytest.approx(tried[int(np.argmin(scores))]['eps'])
     plant = prediction.line_corrected_plant(data)
     amplitude = np.sqrt(np.mean(data.y ** 2, axis=0))
     model = ReferenceModel.first_order(0.05)
-    assert prediction.predicted_step_nrmse(plant, res.specs['ifir'], model, amplitude) == pytest.approx(min(scores))
+    assert prediction.predicted_selection_nrmse(plant, res.specs['ifir'], model, amplitude,
+                                                profile) == pytest.approx(min(scores))
     assert len(set(np.round(scores, 9))) == len(scores)      # the candidates differ
     cert = certify_controller(res.specs['ifir'])
     assert cert.certified and cert.bound >= report['value'] * (1 - 1e-3)
+    # What a user waits for: the iFIR's seconds hold the whole training up to it (the PID, every
+    # candidate), more than its own synthesis; the report's the whole run.
+    training = res.specs['ifir'].training
+    assert training['synthesis_seconds'] == pytest.approx(sum(training['timings'].values()), abs=1e-3)
+    assert training['seconds'] >= report['seconds'] + res.specs['pid'].training['seconds'] - 1e-3
+    assert res.report['seconds'] >= training['seconds']
+
+
+def test_the_random_steps_profile_is_in_the_band_of_m_r_from_rest_and_within_the_amplitude():
+    """random_steps: from rest, levels within +-amplitude per channel, holds 4-12 of M_r's slowest
+    time constants (so a slower M_r gets slower steps), the same every call."""
+    amplitude = np.array([0.5, 2.0])
+    for tau in (0.02, 0.2):
+        model = ReferenceModel.first_order(tau)
+        r = prediction.selection_reference('random_steps', model, amplitude, 0.001, 2)
+        assert r.shape[1] == 2 and np.all(r[0] == 0.0)
+        assert np.all(np.abs(r) <= amplitude)
+        change = np.flatnonzero(np.any(np.diff(r, axis=0) != 0, axis=1)) + 1
+        holds = np.diff(np.concatenate([[0], change, [len(r)]])) * 0.001
+        assert len(holds) == prediction.SELECTION_HOLDS + 1
+        assert np.all((holds >= 4 * tau - 1e-3) & (holds <= 12 * tau + 1e-3)), holds
+        np.testing.assert_array_equal(
+            r, prediction.selection_reference('random_steps', model, amplitude, 0.001, 2))
+    # A second-order M_r: an underdamped pair decays with the time constant 1 / (zeta wn).
+    wn, zeta = 30.0, 0.5
+    r = prediction.selection_reference('random_steps', ReferenceModel.second_order(wn, zeta),
+                                       1.0, 0.001, 1)
+    change = np.flatnonzero(np.diff(r[:, 0]) != 0) + 1
+    holds = np.diff(np.concatenate([[0], change, [len(r)]])) * 0.001
+    assert holds.min() >= 4 / (zeta * wn) - 1e-3 and holds.max() <= 12 / (zeta * wn) + 1e-3
 
 
 def test_eps_rule_predicted_falls_back_to_the_pid_rule_when_the_lines_stop_below_the_loop_band(data):

@@ -9,13 +9,13 @@ import numpy as np
 
 from ifir_ros.core.robot import kinematics
 from ifir_ros.core.signals import profiles as signals
-from ifir_ros.core.signals.metrics import dft_gain_phase, nrmse
+from ifir_ros.core.signals.metrics import dft_gain_phase, nrmse, torque_figures
 from ifir_ros.params.nodes import controller_config
 from ifir_ros.runtime.controller import VelocityControllerRuntime
 from ifir_ros.runtime.lockstep import SIM_DT, run_closed_loop
 from ifir_ros.experiment.setup_config import make_sim
 
-__all__ = ['Run', 'profile_tests', 'evaluate', 'bode_point']
+__all__ = ['Run', 'profile_tests', 'evaluate', 'commanded_joints', 'bode_point']
 
 
 @dataclass
@@ -39,6 +39,16 @@ class Run:
     @property
     def nrmse(self):
         return nrmse(self.y, self.target) if self.stable else None
+
+    @property
+    def torque(self):
+        """(RMS about the mean [Nm], RMS rate [Nm/s]) of the commanded joints' torque over the
+        whole run (`metrics.torque_figures`), or None when the run aborted."""
+        if not self.stable or 'tau_cmd' not in self.extra:
+            return None
+        tau = self.extra['tau_cmd'][:, self.extra['commanded']]
+        # A graph run holds no command before the controller's first: those samples are NaN.
+        return torque_figures(tau[np.all(np.isfinite(tau), axis=1)], SIM_DT)
 
 
 def profile_tests(setup):
@@ -107,7 +117,14 @@ def evaluate(setup, name, spec, test):
         error = 'speed_limit'
     return Run(name, profile, tau[k], r_grid[k], target_grid[k], y, error=error, w=w,
                extra={'energy': runtime.energy, 'faults': list(runtime.faults),
-                      'tau_cmd': log.tau_cmd[:log.n].copy()})
+                      'tau_cmd': log.tau_cmd[:log.n].copy(), 'commanded': commanded_joints(setup)})
+
+
+def commanded_joints(setup):
+    """The joints whose torque the controller sets: its joints, or all seven in Cartesian space."""
+    if setup.exp['space'] != 'joint':
+        return list(range(7))
+    return list(controller_config(setup.controller).joint_indices)
 
 
 def _measured_output(setup, runtime, log):

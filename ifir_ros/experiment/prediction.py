@@ -27,7 +27,10 @@ def predict(setup, data, specs, plant=None, notes=None):
     ----------
     notes : dict, optional
         Gets ``prediction_fallback``, the arm model's refusal, when the channel model predicts a
-        Cartesian record in its place.
+        Cartesian record in its place, and ``predicted_torque``: per profile and controller the
+        predicted command's ``torque_rms`` and ``torque_rate_rms`` (`metrics.torque_figures`; joint
+        torque on the arm model, the channels' input, joint torque or Cartesian force, on the
+        channel model), None where the loop diverges.
 
     Returns
     -------
@@ -46,10 +49,19 @@ def predict(setup, data, specs, plant=None, notes=None):
         if profile != 'bode':
             references[profile] = reference(np.arange(int(round(duration / ts)) + 1) * ts)
     if arm is None:
-        return prediction.predict_nrmse(plant, specs, references, setup.model), 'channels'
-    model, q0, gains = arm
-    return prediction.loop_nrmse(lambda spec, r: arm_model.simulate_cartesian_loop(model, spec, r, q0, gains),
-                                 specs, references, setup.model, ts), 'arm'
+        loops, kind = prediction.predict_loops(plant, specs, references, setup.model), 'channels'
+    else:
+        model, q0, gains = arm
+        loops, kind = prediction.loop_predictions(
+            lambda spec, r, command: arm_model.simulate_cartesian_loop(model, spec, r, q0, gains,
+                                                                       command=command),
+            specs, references, setup.model, ts, 7), 'arm'
+    if notes is not None:
+        notes['predicted_torque'] = {
+            profile: {name: None if v is None else {k: v[k] for k in ('torque_rms', 'torque_rate_rms')}
+                      for name, v in values.items()} for profile, values in loops.items()}
+    return {profile: {name: None if v is None else v['nrmse'] for name, v in values.items()}
+            for profile, values in loops.items()}, kind
 
 
 def prediction_arm(setup, data):

@@ -9,7 +9,7 @@ from ifir_ros import plots
 from ifir_ros.core.passivity.hermitian import fir_hermitian
 from ifir_ros.core.signals.metrics import dft_gain_phase
 from ifir_ros.formats.plant_file import PLANT_FILE
-from ifir_ros.params.nodes import plant_values
+from ifir_ros.params.nodes import plant_values, probe_config
 from ifir_ros.experiment.evaluation import bode_point
 from ifir_ros.experiment.results import summary_rows
 
@@ -27,7 +27,8 @@ def _fmt(x, digits=3):
 def results_json(outcome):
     """The results object of docs/interfaces.md (plus Bode points and wall times)."""
     setup = outcome.setup
-    res = {'experiment': setup.name, 'rows': summary_rows(outcome),
+    res = {'experiment': setup.name, 'probe_design': probe_config(setup.probe).design,
+           'rows': summary_rows(outcome),
            'training_seconds': {n: s.training.get('seconds') for n, s in outcome.specs.items()},
            'passivity': {n: {'certified': bool(s.passivity.get('certified')),
                              'min_eig_F': s.passivity.get('min_eig_F'), 'bound': s.passivity.get('bound')}
@@ -103,6 +104,7 @@ def write_report(outcome, out_dir):
                      + ' / '.join('—' if st[c] is None else ('yes' if st[c] else 'NO') for c in NAMES)
                      + f' | {_fmt(paper.get("pid"))} | {_fmt(paper.get("ifir"))} | '
                      f'{_fmt(paper.get("improvement_pct"), 1)} |')
+    lines += ['', *torque_lines(res)]
     lines += ['', *prediction_lines(res, setup), '', *comparison_notes(res), '', '## Controllers', '',
               '| controller | training [s] | solver | certified passive | min eig F (grid) | bound on [0, π] |',
               '|---|---|---|---|---|---|']
@@ -128,6 +130,19 @@ def write_report(outcome, out_dir):
     return res
 
 
+def torque_lines(res):
+    """The torque each controller asked for, per row (`evaluation.Run.torque`)."""
+    lines = ['The torque the controllers commanded (the commanded joints, the whole run, sampled at '
+             '200 Hz): RMS about its mean [Nm] and RMS rate [Nm/s].', '',
+             '| case | profile | ' + ' | '.join(f'{c} RMS | {c} rate RMS' for c in NAMES) + ' |',
+             '|' + '---|' * (2 + 2 * len(NAMES))]
+    for row in res['rows']:
+        rms, rate = row.get('torque_rms') or {}, row.get('torque_rate_rms') or {}
+        lines.append(f'| {row["case"]} | {row["profile"]} | '
+                     + ' | '.join(f'{_fmt(rms.get(c))} | {_fmt(rate.get(c), 1)}' for c in NAMES) + ' |')
+    return lines
+
+
 def margin_line(training):
     """Theorem 1's margin the passive iFIR was held to, from the training report (per axis for
     per-axis SISO designs)."""
@@ -140,7 +155,8 @@ def margin_line(training):
 def _margin_text(eps):
     text = f'ε = {eps["value"]:.4g} (`passivity.eps_rule: {eps["rule"]}`'
     if 'candidates' in eps:
-        text += f', the lowest predicted step NRMSE of {len(eps["candidates"])} candidates'
+        text += (f', the lowest predicted {eps.get("profile", "step")} NRMSE of '
+                 f'{len(eps["candidates"])} candidates')
     if 'fallback' in eps:
         text += f', fallback: {eps["fallback"]}'
     if eps.get('band'):

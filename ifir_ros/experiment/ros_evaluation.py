@@ -20,7 +20,7 @@ from ifir_ros.runtime.clocks import SIM_DT
 from ifir_ros.supervisor import Supervisor, fresh_domain_id, graph_env
 from ifir_ros.experiment.ros_params import graph_sections
 from ifir_ros.experiment.ros_session import GraphError, LockstepSession
-from ifir_ros.experiment.evaluation import Run
+from ifir_ros.experiment.evaluation import Run, commanded_joints
 
 __all__ = ['RunPlan', 'GraphRun']
 
@@ -168,7 +168,8 @@ def _to_run(setup, plan, session, wall):
         error = 'speed_limit'
     k = np.minimum(ticks + 1, len(plan.tau) - 1)
     return Run(plan.controller, plan.profile, plan.tau[k], plan.reference[k], plan.target[k], y,
-               error=error, w=plan.w, extra={'tau_cmd': _held_commands(session, m), 'wall': wall})
+               error=error, w=plan.w, extra={'tau_cmd': _held_commands(session, m),
+                                             'commanded': commanded_joints(setup), 'wall': wall})
 
 
 def _held_commands(session, m):

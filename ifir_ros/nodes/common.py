@@ -65,11 +65,13 @@ _ROS_TYPES = {
     'double[]': ParameterType.PARAMETER_DOUBLE_ARRAY,
     'string[]': ParameterType.PARAMETER_STRING_ARRAY,
     'int[]': ParameterType.PARAMETER_INTEGER_ARRAY,
+    'strings': ParameterType.PARAMETER_NOT_SET,   # dynamically typed: `_descriptor`
 }
 _PARAM_TYPES = {
     'bool': Parameter.Type.BOOL, 'int': Parameter.Type.INTEGER, 'double': Parameter.Type.DOUBLE,
     'string': Parameter.Type.STRING, 'double[]': Parameter.Type.DOUBLE_ARRAY,
     'string[]': Parameter.Type.STRING_ARRAY, 'int[]': Parameter.Type.INTEGER_ARRAY,
+    'strings': Parameter.Type.STRING_ARRAY,
 }
 _INT64 = 2 ** 63 - 1
 
@@ -147,8 +149,9 @@ class JointNameMap:
 def _descriptor(param, read_only):
     """ParameterDescriptor of a Schema Param (ranges only for scalar numbers: ROS checks those)."""
     text = param.description + (f' ({param.range_text()})' if param.range_text() else '')
+    # A 'strings' parameter takes a string or a list of them: ROS checks neither type, the schema both.
     desc = ParameterDescriptor(name=param.name, type=_ROS_TYPES[param.type], description=text,
-                               read_only=read_only)
+                               read_only=read_only, dynamic_typing=param.type == 'strings')
     lo = -math.inf if param.min is None else param.min
     hi = math.inf if param.max is None else param.max
     if param.type == 'double' and (param.min is not None or param.max is not None):
@@ -204,7 +207,9 @@ def declare_schema(node, schema, dynamic=()):
         if isinstance(value, (list, tuple)):
             value = list(value)
         if isinstance(value, list) and not value:
-            value = _PARAM_TYPES[param.type]  # an empty list has no inferable type: declare the type
+            # An empty list has no inferable type: declare the type ('' for a dynamically typed
+            # 'strings' parameter, which reads it as no string).
+            value = '' if param.type == 'strings' else _PARAM_TYPES[param.type]
         node.declare_parameter(param.name, value, _descriptor(param, param.name not in dynamic),
                                ignore_override=True)
     follow_simulated_time(node, schema, values)

@@ -1,7 +1,7 @@
 """Trainer node ``trainer``: trains on probe data when told and hands the result to the controller.
 
-Service ``~/train`` (std_srvs/Trigger) trains on the ``data`` parameter (or the last path announced
-on ``probe/done``); with ``train_on_probe_done`` it also trains when the probe announces completion.
+Service ``~/train`` (std_srvs/Trigger) trains on the ``data`` parameter, one record or a list of them
+trained as one controller (or the last path announced on ``probe/done``); with ``train_on_probe_done`` it also trains when the probe announces completion.
 A certified result is written to ``out_dir`` and its ``ifir.yaml`` text published on
 ``controller/update`` (String, transient local) for the controller's bumpless hot swap. A failed or
 uncertified training publishes nothing, leaves ``out_dir`` untouched (an uncertified result goes to
@@ -41,7 +41,7 @@ class TrainerNode(Node):
             self.config = trainer_config(values)
         except InputError as exc:
             raise ConfigRefused(exc.field, exc.message) from None
-        self.data_path = values['data']
+        self.data_paths = values['data']
         self.pub_update = self.create_publisher(String, 'controller/update', LATCHED_QOS)
         self.create_service(Trigger, '~/train', self.on_train)
         self.create_subscription(String, 'probe/done', self.on_probe_done, LATCHED_QOS)
@@ -51,21 +51,22 @@ class TrainerNode(Node):
     def _apply_param(self, name, value):
         if name != 'data':
             raise InputError(name, 'read-only at run time')
-        self.data_path = value
+        self.data_paths = value
 
     def on_train(self, request, response):
-        response.success, response.message = self.train(self.data_path)
+        response.success, response.message = self.train(self.data_paths)
         return response
 
     def on_probe_done(self, msg):
-        self.data_path = msg.data
+        self.data_paths = [msg.data]
         if self.config['train_on_probe_done']:
-            self.train(msg.data)
+            self.train(self.data_paths)
 
-    def train(self, path):
-        """Train on ``path``; returns (success, message) and logs the outcome (never raises)."""
+    def train(self, paths):
+        """Train on the records at ``paths``; returns (success, message) and logs the outcome
+        (never raises)."""
         try:
-            return self._train(path)
+            return self._train(paths)
         except IfirError as exc:
             return self._refuse(f'training failed: {exc}')
         except OSError as exc:
@@ -74,14 +75,20 @@ class TrainerNode(Node):
         except (MemoryError, ValueError, TypeError, ArithmeticError) as exc:
             return self._refuse(f'training failed: data: {type(exc).__name__}: {exc}')
 
-    def _train(self, path):
+    def _train(self, paths):
         log = self.get_logger()
-        if not path:
+        if not paths:
             return self._refuse('no data: set the data parameter or run the probe first')
-        data = read_record(path)
-        check_record(data)
-        log.info(f'training on {path} ({data.n} samples at {data.ts:g} s)')
-        result = train(data, self.config.training, progress=log.info)
+        records = []
+        for path in paths:
+            record = read_record(path)
+            try:
+                check_record(record)
+            except InputError as exc:
+                raise InputError(exc.field, f'{path}: {exc.message}') from None
+            log.info(f'training on {path} ({record.n} samples at {record.ts:g} s)')
+            records.append(record)
+        result = train(records, self.config.training, progress=log.info)
         spec = result.specs['ifir']
         certified = bool(spec.passivity.get('certified', False))
         out_dir = self.config['out_dir'] if certified else os.path.join(self.config['out_dir'],

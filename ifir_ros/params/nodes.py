@@ -26,7 +26,8 @@ import os
 
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.robot.kinematics import DQ_MAX
-from ifir_ros.core.training.options import MAX_EPS_CANDIDATES, MIN_EPS_CANDIDATES, TrainingOptions
+from ifir_ros.core.training.options import (EPS_SELECTION_PROFILES, MAX_EPS_CANDIDATES, MIN_EPS_CANDIDATES,
+                                            TrainingOptions)
 from ifir_ros.core.vrft.reference_model import FAST_POLE_FACTOR, MIN_POLE
 from ifir_ros.params.schema import (Param, Schema, ROS_BUILTIN, check_sections, load_parameter_file,
                                       node_section)
@@ -435,6 +436,11 @@ TRAINER_SCHEMA = Schema('trainer', (
     _trainer_param('passivity.eps_fractions', 'double[]', 'eps_rule predicted: the candidate fractions of '
                    f'the PID margin ({MIN_EPS_CANDIDATES} to {MAX_EPS_CANDIDATES}; each costs a synthesis)',
                    min=0.0),
+    _trainer_param('passivity.eps_selection_profile', 'string', 'eps_rule predicted: the reference each '
+                   "candidate is predicted on: random_steps, levels in +-the record's rms output held for "
+                   "4-12 of M_r's slowest time constants (a generic task, no evaluation's profile); step: "
+                   "a 2.5 s step from rest (the joint experiments' evaluation step)",
+                   choices=EPS_SELECTION_PROFILES),
     _trainer_param('passivity.grid_M', 'int', "Theorem 1's M: initial sampled grid on [0, pi]", min=2,
                    max=1 << 16),
     _trainer_param('passivity.rho0', 'double', "Theorem 1's rho0: bound on ||H_0||", min=1.0),
@@ -470,6 +476,15 @@ TRAINER_SCHEMA = Schema('trainer', (
     _trainer_param('vrft.regularization', 'string', 'kernel prior on the FIR taps (TC or DC, '
                    'hyperparameters by marginal likelihood); Gamma is not regularised',
                    choices=('none', 'tc', 'dc')),
+    _trainer_param('vrft.hf_gain_rule', 'string', "price of the passive iFIR's gain above the loop's "
+                   "band: pid, the weights 0, 1e-3, ..., 10 in turn until the iFIR's RMS gain there is at "
+                   "most the VRFT PID's, while the records predict it tracks within 10 % of the unpriced "
+                   "iFIR; fixed: vrft.hf_gain_weight", choices=('pid', 'fixed')),
+    _trainer_param('vrft.hf_gain_weight', 'double', "hf_gain_rule fixed: the weight, relative to the fit: "
+                   "adds weight x the virtual error's power x the band's mean |C|^2 (0: none); convex, so "
+                   'the controller stays certified', min=0.0),
+    _trainer_param('vrft.hf_band_start', 'double', "that band's lower edge as a multiple of M_r's fastest "
+                   'pole (it ends at pi / ts); every controller reports its gain there', min=1.0),
     _trainer_param('vrft.max_condition', 'double', 'refuse data whose Gram condition number exceeds this '
                    '(non-exciting input) unless ridge > 0', min=1.0),
     _trainer_param('pid.ts', 'double', 'PID sample period [s] (0: same as ts)', min=0.0, max=1.0),
@@ -480,7 +495,8 @@ TRAINER_SCHEMA = Schema('trainer', (
     _trainer_param('pid.derivative_filter_tau', 'double', 'PID derivative filter time constant [s]',
                    min=0.0),
     _trainer_param('pid.passive', 'bool', 'constrain PID gains to be passive (>= 0 / PSD)'),
-    Param('data', 'string', '', 'probe data (.npz or rosbag2 dir) the trainer node trains on'),
+    Param('data', 'strings', [], 'probe data (.npz or rosbag2 dir) the trainer node trains on; a list '
+          'of records (payloads, poses) trains one controller on all of them, each an equal share'),
     Param('out_dir', 'string', 'controllers', 'where the trainer node writes controller files'),
     Param('train_on_probe_done', 'bool', True, "train when the probe announces completion"),
 ))

@@ -20,6 +20,9 @@ _TYPES = {
     'double[]': (list, tuple),
     'string[]': (list, tuple),
     'int[]': (list, tuple),
+    # One string or a list of them (a parameter that names one file or several): checked to a list,
+    # '' to an empty one.
+    'strings': (str, list, tuple),
 }
 
 
@@ -69,8 +72,10 @@ class Param:
             value = float(value)
             if not math.isfinite(value):
                 raise InputError(self.name, f'must be finite, got {value!r}')
-        if self.type.endswith('[]'):
-            item_type = {'double[]': 'double', 'string[]': 'string', 'int[]': 'int'}[self.type]
+        if self.type == 'strings' and isinstance(value, str):
+            value = [value] if value else []
+        if self.type.endswith('[]') or self.type == 'strings':
+            item_type = {'double[]': 'double', 'string[]': 'string', 'int[]': 'int', 'strings': 'string'}[self.type]
             value = [Param(f'{self.name}[{i}]', item_type, None, '')._coerce(v) for i, v in enumerate(value)]
         return value
 

@@ -368,7 +368,7 @@ def _held_impulse(W, free, p, held):
         return None
 
 
-def simulate_cartesian_loop(model, spec, r, q0, gains, kinematics=default_kinematics):
+def simulate_cartesian_loop(model, spec, r, q0, gains, kinematics=default_kinematics, command=None):
     """Flange velocity J_v(q) dq of the arm under a Cartesian velocity controller, from rest at q0.
 
     The controller runs with the runtime's `VelocityLaw` and `CartesianOutput`: every k-th period
@@ -388,6 +388,9 @@ def simulate_cartesian_loop(model, spec, r, q0, gains, kinematics=default_kinema
         Start pose [rad].
     gains : TaskGains
         The controller's pose task.
+    command : (N, 7) ndarray, optional
+        Filled with the joint torque the controller commands at each period [Nm] (held between
+        its ticks, before the delay).
 
     Returns
     -------
@@ -409,12 +412,14 @@ def simulate_cartesian_loop(model, spec, r, q0, gains, kinematics=default_kinema
     for t in range(n):
         J = cartesian.jacobian(q)
         y[t] = cartesian.output(J, dq)
-        if not np.all(np.isfinite(y[t])) or np.max(np.abs(y[t])) > limit:
+        if not np.abs(y[t]).max() <= limit:   # also a NaN or inf
             return None
         law.sample(dq)
         if t % every == 0:
             u, _ = law.step(r[t], cartesian.output(J, law.end_period()))
             tau = cartesian.torque(u, J, q, dq)
+        if command is not None:
+            command[t] = tau
         # The command of tick t acts from tick t + delay to the next one.
         pending[t % len(pending)] = tau
         dq = step_arm(model, dq, pending[(t + 1) % len(pending)], inverse)

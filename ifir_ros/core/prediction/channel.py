@@ -40,7 +40,7 @@ from ifir_ros.core.controllers.spec import make_controller
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.signals.excited_band import record_band
 from ifir_ros.core.vrft.gram import segment_starts
-from ifir_ros.core.signals.metrics import nrmse
+from ifir_ros.core.signals.metrics import nrmse, torque_figures
 
 # Order of the ARX plant model: one lag, the rigid body with its damping. The lines add the rest.
 ARX_ORDER = 1
@@ -316,7 +316,7 @@ def model_law(spec, ts, size):
     return VelocityLaw(size, spec.nc, make_controller(spec)), every
 
 
-def simulate_closed_loop(plant, spec, r):
+def simulate_closed_loop(plant, spec, r, command=None):
     """Output of the loop e = r - y, u = C(e), plant ARX (after its correction), from rest.
 
     The loop runs at the plant's period with the runtime's `VelocityLaw`: a PID every tick (at
@@ -329,6 +329,8 @@ def simulate_closed_loop(plant, spec, r):
     spec : ControllerSpec
     r : (N, nc) ndarray
         Reference at plant.ts.
+    command : (N, nc) ndarray, optional
+        Filled with the controller's command u at each period (held between its ticks).
 
     Returns
     -------
@@ -353,20 +355,23 @@ def simulate_closed_loop(plant, spec, r):
         y[t] = plant.A @ y_hist.ravel() + plant.B @ x_hist.ravel()
         if friction is not None:
             y[t] += friction @ np.tanh(y_hist[0] / speed)
-        if not np.all(np.isfinite(y[t])) or np.max(np.abs(y[t])) > limit:
+        if not np.abs(y[t]).max() <= limit:   # also a NaN or inf
             return None
         law.sample(y[t])
         if t % every == 0:
             u, _ = law.step(r[t], law.end_period())
+        if command is not None:
+            command[t] = u
         if fir is None:
             x = u
         else:
             slot = (slot - 1) % taps
             u_ring[slot] = u_ring[slot + taps] = u
             x = np.einsum('kij,kj->i', fir, u_ring[slot:slot + taps])
-        y_hist = np.roll(y_hist, 1, axis=0)
+        # Newest first; a shift in place (np.roll's copy and axis handling cost more than the loop).
+        y_hist[1:] = y_hist[:-1]
         y_hist[0] = y[t]
-        x_hist = np.roll(x_hist, 1, axis=0)
+        x_hist[1:] = x_hist[:-1]
         x_hist[0] = x
     return y
 
@@ -386,40 +391,117 @@ def predict_nrmse(plant, specs, references, model):
     -------
     dict profile -> {name: NRMSE or None (the loop diverged)}
     """
-    return loop_nrmse(lambda spec, r: simulate_closed_loop(plant, spec, r), specs, references, model,
-                      plant.ts)
+    return _nrmse_only(predict_loops(plant, specs, references, model))
+
+
+def predict_loops(plant, specs, references, model):
+    """`predict_nrmse` with the command's figures: {profile: {name: {'nrmse', 'torque_rms',
+    'torque_rate_rms'} or None}} (`loop_predictions`)."""
+    return loop_predictions(lambda spec, r, command: simulate_closed_loop(plant, spec, r, command),
+                            specs, references, model, plant.ts, plant.nc)
 
 
 def loop_nrmse(loop, specs, references, model, ts):
     """``predict_nrmse`` for any model: ``loop(spec, r)`` gives the output at ``ts``, or None when
     the loop diverges (``arm_model.simulate_cartesian_loop`` is the other one)."""
+    return _nrmse_only(loop_predictions(lambda spec, r, command: loop(spec, r), specs, references,
+                                        model, ts, None))
+
+
+def loop_predictions(loop, specs, references, model, ts, command_width):
+    """Each controller's predicted NRMSE and command figures per profile, on any model.
+
+    Parameters
+    ----------
+    loop : callable(spec, r, command) -> y or None
+        The closed loop at ``ts``; it fills ``command`` ((N, command_width) array, or None) with
+        what the controller commands.
+    command_width : int or None
+        Columns of the command (None: no command figures).
+
+    Returns
+    -------
+    dict profile -> {name: {'nrmse', 'torque_rms', 'torque_rate_rms'} or None (diverged)}
+        The torque figures are `metrics.torque_figures` of the command (None without one).
+    """
     out = {}
     for profile, r in references.items():
         target = model.simulate(r, ts)
         out[profile] = {}
         for name, spec in specs.items():
-            y = loop(spec, r)
-            out[profile][name] = None if y is None else float(nrmse(y, target))
+            command = None if command_width is None else np.zeros((len(r), command_width))
+            y = loop(spec, r, command)
+            if y is None:
+                out[profile][name] = None
+                continue
+            rms, rate = (None, None) if command is None else torque_figures(command, ts)
+            out[profile][name] = {'nrmse': float(nrmse(y, target)), 'torque_rms': rms,
+                                  'torque_rate_rms': rate}
     return out
 
 
-# The step the trainer's eps selection predicts: from rest at STEP_T0, held for STEP_DURATION [s],
-# as the joint experiments' step.
+def _nrmse_only(predictions):
+    return {profile: {name: None if v is None else v['nrmse'] for name, v in values.items()}
+            for profile, values in predictions.items()}
+
+
+# The profiles the trainer's eps selection predicts on (``passivity.eps_selection_profile``, whose
+# choices `training.options.EPS_SELECTION_PROFILES` lists).
+# random_steps (the default) is a generic task in M_r's band, no evaluation's profile: from rest,
+# SELECTION_HOLDS levels drawn uniformly in [-amplitude, amplitude] on every channel at once, each
+# held for a time drawn uniformly in SELECTION_HOLD_RANGE times M_r's slowest time constant (1 over
+# the smallest |Re| of its poles: a step settles on it), from a fixed seed. step is a step from rest
+# at STEP_T0 held for STEP_DURATION [s] (the joint experiments' evaluation step, which selected eps
+# before random_steps did).
+SELECTION_HOLDS = 12
+SELECTION_HOLD_RANGE = (4.0, 12.0)
+SELECTION_SEED = 0
 STEP_T0 = 0.2
 STEP_DURATION = 2.5
 
 
-def predicted_step_nrmse(plant, spec, model, amplitude):
-    """Predicted NRMSE of ``spec`` on a step of ``amplitude`` (one value per channel, all at once).
+def selection_reference(profile, model, amplitude, ts, nc):
+    """The reference the eps selection predicts on, at ``ts``.
+
+    Parameters
+    ----------
+    profile : {'random_steps', 'step'}
+    model : ReferenceModel
+        M_r: its slowest pole sets the random steps' holds.
+    amplitude : float or (nc,) array_like
+        The steps' largest level per channel.
+    ts : float
+    nc : int
+
+    Returns
+    -------
+    (N, nc) ndarray
+    """
+    amplitude = np.broadcast_to(np.asarray(amplitude, float), (nc,))
+    if profile == 'step':
+        r = np.zeros((int(round(STEP_DURATION / ts)) + 1, nc))
+        r[int(round(STEP_T0 / ts)):] = amplitude
+        return r
+    if profile != 'random_steps':
+        raise ValueError(f'unknown selection profile {profile!r}')
+    slowest = 1.0 / float(np.min(np.abs(np.roots(model.den).real)))   # the slowest decay [s]
+    rng = np.random.default_rng(SELECTION_SEED)
+    holds = rng.uniform(*SELECTION_HOLD_RANGE, size=SELECTION_HOLDS + 1) * slowest
+    levels = rng.uniform(-1.0, 1.0, size=(SELECTION_HOLDS + 1, nc)) * amplitude
+    levels[0] = 0.0   # from rest, as a task starts
+    counts = np.maximum(1, np.round(holds / ts).astype(int))
+    return np.repeat(levels, counts, axis=0)
+
+
+def predicted_selection_nrmse(plant, spec, model, amplitude, profile):
+    """Predicted NRMSE of ``spec`` on the selection profile (`selection_reference`).
 
     Returns
     -------
     float, or inf when the predicted loop diverges.
     """
-    n = int(round(STEP_DURATION / plant.ts)) + 1
-    r = np.zeros((n, plant.nc))
-    r[int(round(STEP_T0 / plant.ts)):] = np.broadcast_to(np.asarray(amplitude, float), (plant.nc,))
-    value = predict_nrmse(plant, {'spec': spec}, {'step': r}, model)['step']['spec']
+    r = selection_reference(profile, model, amplitude, plant.ts, plant.nc)
+    value = predict_nrmse(plant, {'spec': spec}, {profile: r}, model)[profile]['spec']
     return float('inf') if value is None else value
 
 

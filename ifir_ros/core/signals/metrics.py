@@ -1,4 +1,5 @@
-"""Tracking metrics of the paper (NRMSE, improvement) and DFT-based gain/phase estimation."""
+"""Tracking metrics of the paper (NRMSE, improvement), the torque a controller asks for, and
+DFT-based gain/phase estimation."""
 import math
 
 import numpy as np
@@ -6,7 +7,7 @@ import numpy as np
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.validation import signal_array
 
-__all__ = ['nrmse', 'improvement_pct', 'dft_gain_phase', 'bode_points']
+__all__ = ['nrmse', 'improvement_pct', 'torque_figures', 'TORQUE_FIGURE_TS', 'dft_gain_phase', 'bode_points']
 
 
 def nrmse(y, y_star):
@@ -41,6 +42,44 @@ def improvement_pct(nrmse_pid, nrmse_ifir):
     if not math.isfinite(b):
         raise InputError('nrmse_ifir', 'not finite')
     return 100.0 * (a - b) / a
+
+
+# The period the torque figures sample a command log at [s]: the 200 Hz of the joint iFIR, so a
+# 1 kHz PID and a 200 Hz iFIR are judged on the same grid (a command held between ticks would
+# otherwise read as a rate of zero, then a jump).
+TORQUE_FIGURE_TS = 0.005
+
+
+def torque_figures(tau, ts):
+    """How hard and how rough a torque command is: (RMS about its mean [Nm], RMS rate [Nm/s]).
+
+    Both on the command sampled every `TORQUE_FIGURE_TS`, pooled over the columns as a vector
+    norm: the RMS of |tau(t) - mean tau| and of |tau(t) - tau(t - T)| / T. The mean is left out of
+    the first (it is the gravity and posture offset the task needs, not the controller's effort).
+
+    Parameters
+    ----------
+    tau : (N, n) array_like
+        The command at period ``ts``, one column per commanded joint.
+    ts : float
+        Its period [s], dividing `TORQUE_FIGURE_TS` into a whole number.
+
+    Returns
+    -------
+    (float, float)
+    """
+    tau = signal_array(tau, 'tau')
+    tau = tau.reshape(len(tau), -1)
+    step = int(round(TORQUE_FIGURE_TS / ts))
+    if step < 1 or abs(step * ts - TORQUE_FIGURE_TS) > 1e-9:
+        raise InputError('ts', f'{ts} s does not divide the torque figures\' {TORQUE_FIGURE_TS} s')
+    sampled = tau[::step]
+    if len(sampled) < 2:
+        raise InputError('tau', f'{len(tau)} samples hold fewer than two at {TORQUE_FIGURE_TS} s')
+    spread = sampled - sampled.mean(axis=0)
+    rate = np.diff(sampled, axis=0) / TORQUE_FIGURE_TS
+    return (float(np.sqrt(np.mean(np.sum(spread ** 2, axis=1)))),
+            float(np.sqrt(np.mean(np.sum(rate ** 2, axis=1)))))
 
 
 def dft_gain_phase(r, y, ts, w, settle=0.0):

@@ -16,13 +16,26 @@ from ifir_ros.core.errors import InputError
 from ifir_ros.core.synthesis.types import SynthesisOptions
 from ifir_ros.core.vrft.reference_model import ReferenceModel
 
-__all__ = ['MIN_EPS_CANDIDATES', 'MAX_EPS_CANDIDATES', 'ReferenceModelOptions', 'PassivityOptions',
-           'VrftOptions', 'PidOptions', 'TrainingOptions']
+__all__ = ['MIN_EPS_CANDIDATES', 'MAX_EPS_CANDIDATES', 'EPS_SELECTION_PROFILES', 'HF_RULE_WEIGHTS',
+           'HF_RULE_TRACKING_COST',
+           'ReferenceModelOptions',
+           'PassivityOptions', 'VrftOptions', 'PidOptions', 'TrainingOptions']
 
 # The predicted eps rule tries this many fractions of the PID margin at least and at most: each
-# candidate costs one synthesis and one predicted step.
+# candidate costs one synthesis and one predicted run of the selection profile.
 MIN_EPS_CANDIDATES = 1
 MAX_EPS_CANDIDATES = 16
+
+
+# The references the predicted eps rule may predict on (`prediction.channel.selection_reference`).
+EPS_SELECTION_PROFILES = ('random_steps', 'step')
+
+# The weights the pid rule of ``vrft.hf_gain_rule`` tries, in this order, until the iFIR's gain
+# above the loop's band is at most the PID's (a decade apart: the band gain falls with the weight).
+HF_RULE_WEIGHTS = (0.0, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
+# ... as long as the records predict the priced iFIR tracks the selection profile within this
+# fraction of the unpriced one's NRMSE: smoothing is bought with at most 10 % of the tracking.
+HF_RULE_TRACKING_COST = 0.1
 
 
 @dataclass(frozen=True)
@@ -93,6 +106,10 @@ class PassivityOptions:
     eps_fractions : tuple of float
         The predicted rule's candidates, `MIN_EPS_CANDIDATES` to `MAX_EPS_CANDIDATES` of them
         (`candidate_fractions`).
+    eps_selection_profile : {'random_steps', 'step'}
+        The reference the predicted rule predicts each candidate on
+        (`prediction.channel.selection_reference`): random steps in M_r's band, or the joint
+        experiments' step.
     grid_M : int
         Theorem 1's M: the sampled grid q pi / M, q = 0..M.
     rho0 : float
@@ -116,6 +133,7 @@ class PassivityOptions:
     eps_fraction: float = 0.5
     eps_shape: str = 'pid'
     eps_fractions: tuple = (0.5, 1.0, 2.0, 4.0)
+    eps_selection_profile: str = 'random_steps'
     grid_M: int = 1000
     rho0: float = 1e3
     rho: float = 0.995
@@ -162,6 +180,17 @@ class VrftOptions:
     max_condition : float
         Data whose Gram condition number exceeds this are refused as non-exciting, unless a ridge
         or a prior regularises the fit.
+    hf_gain_rule : {'pid', 'fixed'}
+        The price of the passive iFIR's gain above the loop's band, relative to the fit
+        (``vrft.smoothness``: weight w adds w e_pow mean |C|_F^2 over the band to the cost). pid:
+        the weights of `HF_RULE_WEIGHTS` in turn until the iFIR's RMS gain there is at most the
+        VRFT PID's (fitted on the same data), as long as the records predict it tracks within
+        `HF_RULE_TRACKING_COST` of the unpriced iFIR; fixed: ``hf_gain_weight``.
+    hf_gain_weight : float
+        The fixed rule's weight (the default, 0: no price).
+    hf_band_start : float
+        That band's lower edge, as a multiple of M_r's fastest pole; it ends at pi / ts. Every
+        controller's gain there is reported (``band_gain``), penalised or not.
     """
 
     inverse: str = 'exact'
@@ -171,6 +200,9 @@ class VrftOptions:
     resample: str = 'mean'
     regularization: str = 'none'
     max_condition: float = 1e13
+    hf_gain_rule: str = 'fixed'
+    hf_gain_weight: float = 0.0
+    hf_band_start: float = 5.0
 
 
 @dataclass(frozen=True)

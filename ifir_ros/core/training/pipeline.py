@@ -4,7 +4,7 @@ Stages (each timed): resample to the controller rate, virtual error e = M_r^-1(y
 prefilter (``preparation``), Gram matrix by correlations, constrained solve, certificate. The PID
 baseline is fitted on the same data at its own rate (1 kHz in the joint experiment).
 """
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import time
 
 import numpy as np
@@ -12,14 +12,17 @@ from threadpoolctl import threadpool_limits
 
 from ifir_ros.core.synthesis import margin
 from ifir_ros.core.prediction import channel as prediction
-from ifir_ros.core.vrft import regularization
+from ifir_ros.core.vrft import regularization, smoothness
 from ifir_ros.core.errors import InputError, SynthesisError
-from ifir_ros.core.controllers.spec import ControllerSpec
+from ifir_ros.core.controllers.spec import ControllerSpec, band_gains
 from ifir_ros.core.vrft.gram import ifir_gram
 from ifir_ros.core.synthesis.passive_pid import synthesize_pid
 from ifir_ros.core.synthesis.passive_ifir import synthesize_ifir
 from ifir_ros.core.training.limits import check_training_inputs
+from ifir_ros.core.training.options import HF_RULE_TRACKING_COST, HF_RULE_WEIGHTS
 from ifir_ros.core.training.preparation import period_iv_gram, period_samples, prepare_signals
+from ifir_ros.core.training.records import join_records
+from ifir_ros.core.probe_data import ProbeData
 from ifir_ros.core.passivity.controller_certificate import certify_controller
 
 __all__ = ['TrainingResult', 'train', 'train_checked', 'IV_RIDGE_FLOOR']
@@ -48,8 +51,10 @@ def train(data, options, progress=None):
 
     Parameters
     ----------
-    data : ProbeData
-        Validated probe data (u, y at data.ts, optional segments).
+    data : ProbeData or sequence of ProbeData
+        Validated probe data (u, y at data.ts, optional segments); several records (payloads,
+        poses) train one controller on the sum of their costs, each record's share the same
+        (`records.join_records`).
     options : TrainingOptions
     progress : callable(str), optional
         Receives one line per stage.
@@ -66,7 +71,8 @@ def train(data, options, progress=None):
     SynthesisError
         The solver failed or no certified passive controller was found.
     """
-    check_training_inputs(data, options)
+    for record in _records(data):
+        check_training_inputs(record, options)
     return train_checked(data, options, progress)
 
 
@@ -84,9 +90,11 @@ def train_checked(data, options, progress=None):
 
 @dataclass(frozen=True)
 class _TrainingRun:
-    """One training run's record, options, reference model, report (filled in) and progress line."""
+    """One training run's record (the records it was given, joined), options, reference model,
+    report (filled in) and progress line."""
 
     data: object
+    records: list
     options: object
     model: object
     report: dict
@@ -98,8 +106,10 @@ class _FitProblem:
     """The Gram stage's result: what each iFIR synthesis of the run fits.
 
     ``gram`` is the data fit (least squares or instrumental variables), ``fit_gram`` the same with
-    the kernel prior when there is one; ``ridge`` is the run's relative ridge after the IV floor;
-    ``stage_times`` the seconds of the stages so far, by name, in their order.
+    the kernel prior when there is one (and, for the passive iFIR, the price on its gain above the
+    loop's band: `_smoothed`); ``ridge`` is the run's relative ridge after the IV floor;
+    ``stage_times`` the seconds of the stages so far, by name, in their order; ``e_power`` the
+    virtual error's mean power per channel (the scale of that price).
     """
 
     gram: object
@@ -107,32 +117,62 @@ class _FitProblem:
     condition: float
     ridge: float
     stage_times: dict
+    e_power: float
 
 
 def _train(data, options, say):
-    """`train_checked` once BLAS is pinned: the Gram stage, the PID, the margin, each iFIR."""
+    """`train_checked` once BLAS is pinned: the Gram stage, the PID, the margin, each iFIR.
+
+    Times what a user waits for (`_whole_seconds`): the report's ``seconds`` is the whole run, and
+    the passive iFIR's ``seconds`` everything up to its file (the Gram stage, the PID its margin
+    needs, every candidate of the eps selection), its final synthesis alone ``synthesis_seconds``.
+    """
+    start = time.perf_counter()
+    records = _records(data)
+    data = join_records(records)
+    if len(records) > 1:   # the join's size, beyond each record's own (the caller checked those)
+        check_training_inputs(data, options)
     model = options.reference_model.model(nc=data.u.shape[1])
     result = TrainingResult(report={'data': _data_summary(data), 'controllers': {}})
-    run = _TrainingRun(data=data, options=options, model=model, report=result.report, say=say)
+    if len(records) > 1:
+        result.report['data']['conditions'] = [_data_summary(r) for r in records]
+        say(f'data: {len(records)} records, each one share of the cost, as one of {data.n} samples')
+    run = _TrainingRun(data=data, records=records, options=options, model=model, report=result.report,
+                       say=say)
     problem = _fit_problem(run)
     rule = options.passivity.eps_rule
     pid = None
-    if 'pid' in options.baselines or rule in ('pid', 'predicted'):
+    if 'pid' in options.baselines or rule in ('pid', 'predicted') or options.vrft.hf_gain_rule == 'pid':
         pid = _train_pid(run)
     rule_margin = _epsilon(run, pid)
     variants = [('ifir', options.passivity.enforce)]
     if 'ifir_unconstrained' in options.baselines:
         variants.append(('ifir_unconstrained', False))
+    needs_judge = rule == 'predicted' or options.vrft.hf_gain_rule == 'pid'
+    judged = _judge(run) if needs_judge and options.passivity.enforce else (None, None, 'not asked')
     for name, passive in variants:
+        # The unconstrained baseline is the paper's plain VRFT fit: no price on its band gain.
+        fit = _smoothed(run, problem, pid, rule_margin, judged) if name == 'ifir' else problem
         if passive and rule == 'predicted':
-            result.specs[name], result.plant = _train_ifir_by_prediction(run, pid, problem, rule_margin)
+            result.specs[name], result.plant = _train_ifir_by_prediction(run, pid, fit, rule_margin, judged)
         else:   # the synthesis ignores the margin of an unconstrained fit
-            result.specs[name] = _train_ifir(run, name, problem, rule_margin, passive)
+            result.specs[name] = _train_ifir(run, name, fit, rule_margin, passive)
+        if name == 'ifir':
+            _whole_seconds(result.specs[name].training, start)
         result.report['controllers'][name] = result.specs[name].training
     if 'pid' in options.baselines:
         result.specs['pid'] = pid
         result.report['controllers']['pid'] = pid.training
+    _report_band_gains(run, result.specs)
+    result.report['seconds'] = round(time.perf_counter() - start, 4)
     return result
+
+
+def _whole_seconds(training, start):
+    """Count in ``training['seconds']`` all the run did since ``start`` [perf_counter s]; the
+    controller's own synthesis stays as ``synthesis_seconds``."""
+    training['synthesis_seconds'] = training['seconds']
+    training['seconds'] = round(time.perf_counter() - start, 4)
 
 
 def _prepare(run, ts):
@@ -177,7 +217,9 @@ def _fit_problem(run):
     fit_gram = gram
     if vrft.regularization != 'none':
         fit_gram = _apply_prior(run, ls_gram, gram, stage_times)
-    return _FitProblem(gram=gram, fit_gram=fit_gram, condition=cond, ridge=ridge, stage_times=stage_times)
+    e = prepared.e[prepared.valid]
+    return _FitProblem(gram=gram, fit_gram=fit_gram, condition=cond, ridge=ridge, stage_times=stage_times,
+                       e_power=float(np.mean(e ** 2)))
 
 
 def _epsilon(run, pid):
@@ -249,20 +291,51 @@ def _pid_scaled_margin(passivity, pid, fraction):
     return eps, margin.pid_margin(pid.kp, fraction, passivity.eps)
 
 
-def _train_ifir_by_prediction(run, pid, problem, pid_rule):
+@dataclass(frozen=True)
+class _Judge:
+    """What the probe records predict of a controller on ``eps_selection_profile``: the plant model
+    of each record (``prediction``), the profile at that record's rms output on every channel, the
+    controller at its rate with the runtime's timing; over several records, the mean."""
+
+    plants: list
+    amplitudes: list
+    profile: str
+    model: object
+
+    def __call__(self, spec):
+        """(mean predicted NRMSE, one per record); inf where a predicted loop diverges."""
+        scores = [prediction.predicted_selection_nrmse(plant, spec, self.model, amplitude, self.profile)
+                  for plant, amplitude in zip(self.plants, self.amplitudes)]
+        return float(np.mean(scores)), scores
+
+
+def _judge(run):
+    """(`_Judge`, the band entry, ''), or (None, the band entry, why the records cannot judge): a
+    record whose excitation stops below the loop's band (`_band_below_the_loop`)."""
+    records = run.records
+    for i, record in enumerate(records):
+        band, short = _band_below_the_loop(record, run.model)
+        if short:
+            return None, band, short if len(records) == 1 else f'record {i + 1}: {short}'
+    return _Judge(plants=[prediction.line_corrected_plant(r) for r in records],
+                  amplitudes=[np.sqrt(np.mean(np.asarray(r.y, float) ** 2, axis=0)) for r in records],
+                  profile=run.options.passivity.eps_selection_profile, model=run.model), band, ''
+
+
+def _train_ifir_by_prediction(run, pid, problem, pid_rule, judged):
     """The passive iFIR whose eps, among ``eps_fractions`` of the PID margin, the probe data
-    predict to track a step best (``prediction``: the plant model from this record, a step of the
-    record's rms output on every channel, the controller at its rate with the runtime's timing).
+    predict to track ``eps_selection_profile`` best (``judged``: `_judge`'s result).
 
     A larger eps holds Re C up over all of [0, pi]: damping where the data say little, at the price
     of fit where they say much; which side wins depends on the plant, so the data decide. Where the
     probe cannot judge it, ``pid_rule`` (`_epsilon`'s (eps, matrix), from ``eps_fraction``) is used.
 
-    Returns (spec, the plant model the choice was predicted on, or None after the fallback).
+    Returns (spec, the plant model the choice was predicted on, or None after the fallback or
+    over several records).
     """
-    data, passivity, report, say = run.data, run.options.passivity, run.report, run.say
+    records, passivity, report, say = run.records, run.options.passivity, run.report, run.say
     fractions = passivity.candidate_fractions()
-    band, short = _band_below_the_loop(data, run.model)
+    judge, band, short = judged
     if short:
         eps, matrix = pid_rule
         report['eps'].update({'rule': 'predicted', 'value': float(eps), 'fallback': f'pid ({short})',
@@ -270,8 +343,7 @@ def _train_ifir_by_prediction(run, pid, problem, pid_rule):
         say(f'eps: {eps:.4g} by the pid rule: {short}' + _matrix_note(matrix))
         return _train_ifir(run, 'ifir', problem, pid_rule), None
     t0 = time.perf_counter()
-    plant = prediction.line_corrected_plant(data)
-    amplitude = np.sqrt(np.mean(np.asarray(data.y, float) ** 2, axis=0))
+    profile = judge.profile
     tried, best = [], None
     candidates = {}
     for fraction in fractions:
@@ -285,11 +357,13 @@ def _train_ifir_by_prediction(run, pid, problem, pid_rule):
             spec = _train_ifir(run, 'ifir', problem, (eps, matrix))
         except SynthesisError as exc:
             say(f'eps {eps:.4g}: {exc}')
-            entry['predicted_step_nrmse'] = None
+            entry['predicted_nrmse'] = None
             continue
-        score = prediction.predicted_step_nrmse(plant, spec, run.model, amplitude)
-        entry['predicted_step_nrmse'] = score if np.isfinite(score) else None
-        say(f'eps {eps:.4g}: predicted step NRMSE {score:.4g}')
+        score, scores = judge(spec)
+        entry['predicted_nrmse'] = score if np.isfinite(score) else None
+        if len(records) > 1:
+            entry['predicted_nrmse_by_record'] = [x if np.isfinite(x) else None for x in scores]
+        say(f'eps {eps:.4g}: predicted {profile} NRMSE {score:.4g}')
         if best is None or score < best[0]:
             best = (score, entry, spec)
     if best is None:
@@ -298,14 +372,14 @@ def _train_ifir_by_prediction(run, pid, problem, pid_rule):
     score, chosen, spec = best
     eps = chosen['eps']
     seconds = time.perf_counter() - t0
-    report['eps'] = {'rule': 'predicted', 'value': eps, 'candidates': tried, 'seconds': round(seconds, 4),
-                     'band': band}
+    report['eps'] = {'rule': 'predicted', 'value': eps, 'profile': profile, 'candidates': tried,
+                     'seconds': round(seconds, 4), 'band': band}
     if 'margin_eigenvalues' in chosen:
         report['eps']['margin_eigenvalues'] = chosen['margin_eigenvalues']
     spec.training['eps_selection_seconds'] = round(seconds, 4)
-    say(f'eps: {eps:.4g} (the lowest predicted step NRMSE, {score:.4g}, of {len(tried)} candidates; '
+    say(f'eps: {eps:.4g} (the lowest predicted {profile} NRMSE, {score:.4g}, of {len(tried)} candidates; '
         f'{seconds:.2f} s)')
-    return spec, plant
+    return spec, (judge.plants[0] if len(records) == 1 else None)
 
 
 def _check_length(prepared, order):
@@ -332,6 +406,102 @@ def _apply_prior(run, ls_gram, gram, stage_times):
             f'{prior.rho:.3g}, gamma {prior.gamma:.3g} (marginal likelihood, {prior.evaluations} '
             f'evaluations, {stage_times["prior"] * 1e3:.0f} ms)')
     return fit_gram
+
+
+def _hf_band(run):
+    """[w_lo, w_hi] [rad/s]: from ``vrft.hf_band_start`` times M_r's fastest pole to the iFIR's
+    pi / ts (the PID is judged on the same band).
+
+    Raises
+    ------
+    InputError
+        ``vrft.hf_band_start`` when the band is empty at the iFIR's period.
+    """
+    w_lo = smoothness.band_start(run.model, run.options.vrft.hf_band_start)
+    w_hi = np.pi / run.options.ts
+    if w_lo >= w_hi:
+        raise InputError('vrft.hf_band_start', f'the band starts at {w_lo:.4g} rad/s, at or above '
+                                               f'pi / ts = {w_hi:.4g} rad/s')
+    return w_lo, w_hi
+
+
+def _smoothed(run, problem, pid, margin, judged):
+    """``problem`` with the price on the passive iFIR's gain above the loop's band
+    (``vrft.hf_gain_rule``): the fixed weight, or by the pid rule the weights of `HF_RULE_WEIGHTS`
+    in turn, each iFIR synthesised at ``margin`` (the pid eps rule's), until its RMS band gain is at
+    most the PID's, as long as the records predict (``judged``: `_judge`'s) that it tracks the
+    selection profile within `HF_RULE_TRACKING_COST` of the unpriced iFIR; a weight past that is
+    refused and the one before kept. Where the records cannot judge, no price. The choice and every
+    weight tried go to the report's ``smoothness``.
+    """
+    vrft = run.options.vrft
+    if vrft.hf_gain_rule == 'fixed' and vrft.hf_gain_weight == 0.0:
+        return problem
+    t0 = time.perf_counter()
+    w_lo, w_hi = _hf_band(run)
+    entry = {'rule': vrft.hf_gain_rule, 'band_rad_s': [w_lo, w_hi], 'e_power': problem.e_power}
+    run.report['smoothness'] = entry
+    judge, _, short = judged
+    if vrft.hf_gain_rule == 'fixed':
+        weight = vrft.hf_gain_weight
+    elif judge is None:
+        weight = 0.0
+        entry['note'] = f'no price: the records cannot judge its cost ({short})'
+    else:
+        weight = _priced_weight(run, problem, pid, margin, judge, entry, (w_lo, w_hi))
+    entry['hf_gain_weight'] = weight
+    entry['seconds'] = round(time.perf_counter() - t0, 4)
+    run.say(f'smoothness: weight {weight:g} on the mean |C|^2 over {w_lo:.3g}-{w_hi:.3g} rad/s '
+            f'({vrft.hf_gain_rule} rule)')
+    return _with_price(problem, weight, w_lo)
+
+
+def _priced_weight(run, problem, pid, margin, judge, entry, band):
+    """The pid rule's weight (`_smoothed`), every weight tried recorded in ``entry``."""
+    target = band_gains(pid, *band)[0]
+    entry.update(pid_band_gain_rms=target, tracking_cost=HF_RULE_TRACKING_COST, candidates=[])
+    kept, unpriced = 0.0, None
+    for weight in HF_RULE_WEIGHTS:
+        try:
+            spec = _train_ifir(run, 'ifir', _with_price(problem, weight, band[0]), margin)
+        except SynthesisError as exc:
+            entry['candidates'].append({'weight': weight, 'failed': str(exc)})
+            break
+        gain = band_gains(spec, *band)[0]
+        score, _ = judge(spec)
+        tried = {'weight': weight, 'band_gain_rms': gain,
+                 'predicted_nrmse': score if np.isfinite(score) else None}
+        entry['candidates'].append(tried)
+        run.say(f"smoothness: weight {weight:g}: band gain RMS {gain:.4g} (the PID's {target:.4g}), "
+                f'predicted {judge.profile} NRMSE {score:.4g}')
+        if unpriced is None:
+            unpriced = score
+        elif not score <= (1.0 + HF_RULE_TRACKING_COST) * unpriced:
+            tried['refused'] = 'tracking'
+            break
+        kept = weight
+        if gain <= target:
+            break
+    return kept
+
+
+def _with_price(problem, weight, w_lo):
+    """``problem`` whose fit carries weight x e_power x the band's mean |C|_F^2 (none at 0)."""
+    if weight == 0.0:
+        return problem
+    return replace(problem, fit_gram=smoothness.penalised_gram(problem.fit_gram, problem.e_power,
+                                                               weight, w_lo))
+
+
+def _report_band_gains(run, specs):
+    """Each controller's gain above the loop's band (`band_gains`), into its training entry."""
+    try:
+        w_lo, w_hi = _hf_band(run)
+    except InputError:
+        return   # no band above M_r's at this period: nothing to report
+    for spec in specs.values():
+        rms, peak = band_gains(spec, w_lo, w_hi)
+        spec.training['band_gain'] = {'band_rad_s': [w_lo, w_hi], 'rms': rms, 'peak': peak}
 
 
 def _train_ifir(run, name, problem, eps_margin, passive=True):
@@ -395,6 +565,11 @@ def _train_pid(run):
             f'kd {np.round(fit.kd, 5).tolist()} (fitted at {1 / fit_ts:g} Hz, runs at {1 / ts:g} Hz), '
             f'passive {spec.passivity["certified"]}')
     return spec
+
+
+def _records(data):
+    """The records ``train`` was given, as a list."""
+    return [data] if isinstance(data, ProbeData) else list(data)
 
 
 def _data_summary(data):

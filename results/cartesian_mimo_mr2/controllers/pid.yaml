@@ -20,11 +20,17 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0068
+  seconds: 0.0143
   solver: pid_vrft
   objective: 23.55056242680462
   fit_ts: 0.005
   timings:
-    resample: 0.00214
-    virtual_error: 0.00233
-    solve: 0.00233
+    resample: 0.00414
+    virtual_error: 0.00568
+    solve: 0.00452
+  band_gain:
+    band_rad_s:
+    - 125.00000000000001
+    - 628.3185307179587
+    rms: 11.609349946153948
+    peak: 25.310902604500228

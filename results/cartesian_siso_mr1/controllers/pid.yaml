@@ -14,34 +14,52 @@ passivity:
   bound: 167.05488688574115
   grid: 0
 training:
-  seconds: 0.0076
+  seconds: 0.0227
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0026
+    seconds: 0.0074
     solver: pid_vrft
     objective: 11.575906571825387
     fit_ts: 0.005
     timings:
-      resample: 0.00047
-      virtual_error: 0.00139
-      solve: 0.00074
+      resample: 0.00109
+      virtual_error: 0.00478
+      solve: 0.00155
+    band_gain:
+      band_rad_s:
+      - 100.0
+      - 628.3185307179587
+      rms: 266.6672722839174
+      peak: 400.538785931768
   - samples: 11994
-    seconds: 0.0026
+    seconds: 0.0074
     solver: pid_vrft
     objective: 1.212368105874596
     fit_ts: 0.005
     timings:
-      resample: 0.00046
-      virtual_error: 0.00145
-      solve: 0.00068
+      resample: 0.00115
+      virtual_error: 0.00471
+      solve: 0.00158
+    band_gain:
+      band_rad_s:
+      - 100.0
+      - 628.3185307179587
+      rms: 169.1999115550262
+      peak: 248.36940215444199
   - samples: 11994
-    seconds: 0.0024
+    seconds: 0.0079
     solver: pid_vrft
     objective: 3.784511659462118
     fit_ts: 0.005
     timings:
-      resample: 0.00042
-      virtual_error: 0.00137
-      solve: 0.00061
+      resample: 0.00115
+      virtual_error: 0.00511
+      solve: 0.00165
+    band_gain:
+      band_rad_s:
+      - 100.0
+      - 628.3185307179587
+      rms: 154.41122903929954
+      peak: 222.6393752300947

@@ -138,17 +138,24 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0509
+  seconds: 3.6064
   solver: daqp/dual
   status: certified
   objective: 0.7598604761218024
   rounds: 6
   gram_condition: 4595929.547308772
   timings:
-    resample: 0.00103
-    virtual_error: 0.00074
-    gram: 0.01026
-    solve: 0.02004
-    cuts: 0.01708
-    certificate: 0.00177
-  eps_selection_seconds: 1.2109
+    resample: 0.00216
+    virtual_error: 0.00141
+    gram: 0.02238
+    solve: 0.04884
+    cuts: 0.03908
+    certificate: 0.00438
+  eps_selection_seconds: 2.7645
+  synthesis_seconds: 0.1182
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 10.871500887756971
+    peak: 21.59297461280705

@@ -15,11 +15,17 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0028
+  seconds: 0.0063
   solver: pid_vrft
   objective: 1.7808464319094133
   fit_ts: 0.005
   timings:
-    resample: 0.00106
-    virtual_error: 0.0006
-    solve: 0.00118
+    resample: 0.00235
+    virtual_error: 0.0014
+    solve: 0.00254
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 3.5471653580391607
+    peak: 5.422895698704274

@@ -138,17 +138,24 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0541
+  seconds: 4.459
   solver: daqp/dual
   status: certified
   objective: 0.07990519649300291
   rounds: 6
   gram_condition: 4584573.282244771
   timings:
-    resample: 0.001
-    virtual_error: 0.00079
-    gram: 0.0103
-    solve: 0.02375
-    cuts: 0.01644
-    certificate: 0.00178
-  eps_selection_seconds: 1.5303
+    resample: 0.00227
+    virtual_error: 0.0016
+    gram: 0.02316
+    solve: 0.05766
+    cuts: 0.03808
+    certificate: 0.00469
+  eps_selection_seconds: 3.5914
+  synthesis_seconds: 0.1275
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 6.212197060981728
+    peak: 10.845156368770125

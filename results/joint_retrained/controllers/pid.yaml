@@ -15,11 +15,17 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0028
+  seconds: 0.0068
   solver: pid_vrft
   objective: 0.42854856433994787
   fit_ts: 0.005
   timings:
-    resample: 0.00105
-    virtual_error: 0.00058
-    solve: 0.00117
+    resample: 0.0025
+    virtual_error: 0.00155
+    solve: 0.00273
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 3.4838324778323178
+    peak: 5.317207933621109

@@ -139,17 +139,24 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.051
+  seconds: 11.4367
   solver: daqp/dual
   status: certified
   objective: 1.3206193899324548
   rounds: 8
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.00102
-    virtual_error: 0.00087
-    gram: 0.01092
-    solve: 0.01412
-    cuts: 0.02236
-    certificate: 0.00175
-  eps_selection_seconds: 0.8888
+    resample: 0.0021
+    virtual_error: 0.00173
+    gram: 0.02302
+    solve: 0.03359
+    cuts: 0.04832
+    certificate: 0.0041
+  eps_selection_seconds: 10.6228
+  synthesis_seconds: 0.1129
+  band_gain:
+    band_rad_s:
+    - 50.0
+    - 628.3185307179587
+    rms: 0.17847634728391867
+    peak: 0.521492668672604

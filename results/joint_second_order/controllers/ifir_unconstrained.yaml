@@ -139,15 +139,21 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0168
+  seconds: 0.041
   solver: cholesky
   status: unconstrained
   objective: 0.40699950955399067
   rounds: 1
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.00102
-    virtual_error: 0.00087
-    gram: 0.01092
-    solve: 0.00229
-    certificate: 0.00173
+    resample: 0.0021
+    virtual_error: 0.00173
+    gram: 0.02302
+    solve: 0.00809
+    certificate: 0.00606
+  band_gain:
+    band_rad_s:
+    - 50.0
+    - 628.3185307179587
+    rms: 0.04802363730913499
+    peak: 0.20156819844202906

@@ -138,17 +138,24 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0625
+  seconds: 4.504
   solver: daqp/dual
   status: certified
   objective: 0.09007579282288272
   rounds: 5
   gram_condition: 1102010.0110866972
   timings:
-    resample: 0.001
-    virtual_error: 0.00064
-    gram: 0.01115
-    solve: 0.03085
-    cuts: 0.0171
-    certificate: 0.00175
-  eps_selection_seconds: 1.4783
+    resample: 0.00235
+    virtual_error: 0.00151
+    gram: 0.02467
+    solve: 0.07193
+    cuts: 0.03896
+    certificate: 0.01
+  eps_selection_seconds: 4.4657
+  synthesis_seconds: 0.1494
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 3.059789841343661
+    peak: 9.227348164177792

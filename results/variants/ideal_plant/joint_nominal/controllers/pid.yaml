@@ -15,11 +15,17 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0028
+  seconds: 0.0072
   solver: pid_vrft
   objective: 0.16737839644446256
   fit_ts: 0.005
   timings:
-    resample: 0.00103
-    virtual_error: 0.00056
-    solve: 0.00117
+    resample: 0.00276
+    virtual_error: 0.00165
+    solve: 0.00283
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 2.588626320838804
+    peak: 3.7481514802412366

@@ -138,17 +138,24 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0857
+  seconds: 4.008
   solver: daqp/dual
   status: certified
   objective: 0.02865063507145256
   rounds: 6
   gram_condition: 1123047.3136262887
   timings:
-    resample: 0.00097
-    virtual_error: 0.00062
-    gram: 0.01096
-    solve: 0.04978
-    cuts: 0.02158
-    certificate: 0.00182
-  eps_selection_seconds: 1.4421
+    resample: 0.00201
+    virtual_error: 0.00128
+    gram: 0.02235
+    solve: 0.10568
+    cuts: 0.04501
+    certificate: 0.00393
+  eps_selection_seconds: 3.9744
+  synthesis_seconds: 0.1803
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 2.8085399240238993
+    peak: 7.420856418085062

@@ -15,11 +15,17 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0029
+  seconds: 0.0059
   solver: pid_vrft
   objective: 0.08241648696785517
   fit_ts: 0.005
   timings:
-    resample: 0.00105
-    virtual_error: 0.00062
-    solve: 0.00122
+    resample: 0.00222
+    virtual_error: 0.00129
+    solve: 0.00239
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 2.477578235999988
+    peak: 3.5495665661556557

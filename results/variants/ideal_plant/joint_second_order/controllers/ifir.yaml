@@ -139,17 +139,24 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.2026
+  seconds: 3.5251
   solver: daqp/dual
   status: certified
   objective: 0.13816072834090412
   rounds: 11
   gram_condition: 301624757.45324826
   timings:
-    resample: 0.00095
-    virtual_error: 0.0008
-    gram: 0.01084
-    solve: 0.05325
-    cuts: 0.04125
-    certificate: 0.09554
-  eps_selection_seconds: 0.5298
+    resample: 0.00204
+    virtual_error: 0.00166
+    gram: 0.02277
+    solve: 0.12202
+    cuts: 0.08426
+    certificate: 0.18536
+  eps_selection_seconds: 3.4901
+  synthesis_seconds: 0.4181
+  band_gain:
+    band_rad_s:
+    - 50.0
+    - 628.3185307179587
+    rms: 0.056195425446039816
+    peak: 0.19500855595680874

@@ -139,15 +139,21 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0183
+  seconds: 0.0364
   solver: cholesky
   status: unconstrained
   objective: 0.020779455996704662
   rounds: 1
   gram_condition: 301624757.45324826
   timings:
-    resample: 0.00095
-    virtual_error: 0.0008
-    gram: 0.01084
-    solve: 0.00388
-    certificate: 0.00187
+    resample: 0.00204
+    virtual_error: 0.00166
+    gram: 0.02277
+    solve: 0.00581
+    certificate: 0.00415
+  band_gain:
+    band_rad_s:
+    - 50.0
+    - 628.3185307179587
+    rms: 0.04455315592334308
+    peak: 0.2794032439886587

@@ -16,11 +16,17 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0031
+  seconds: 0.0065
   solver: pid_vrft
   objective: 0.23768643512565565
   fit_ts: 0.005
   timings:
-    resample: 0.00103
-    virtual_error: 0.00075
-    solve: 0.00131
+    resample: 0.00217
+    virtual_error: 0.00155
+    solve: 0.0028
+  band_gain:
+    band_rad_s:
+    - 50.0
+    - 628.3185307179587
+    rms: 0.04189770180634021
+    peak: 0.14680224604571782

@@ -18,11 +18,17 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0075
+  seconds: 0.0248
   solver: pid_vrft
   objective: 13.220581515819688
   fit_ts: 0.005
   timings:
-    resample: 0.00198
-    virtual_error: 0.00181
-    solve: 0.00369
+    resample: 0.00604
+    virtual_error: 0.00821
+    solve: 0.01055
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 406.80951527524263
+    peak: 599.4992328090842

@@ -20,11 +20,17 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0062
+  seconds: 0.0152
   solver: pid_vrft
   objective: 23.55056242680462
   fit_ts: 0.005
   timings:
-    resample: 0.00199
-    virtual_error: 0.00206
-    solve: 0.00219
+    resample: 0.00434
+    virtual_error: 0.00596
+    solve: 0.00495
+  band_gain:
+    band_rad_s:
+    - 125.00000000000001
+    - 628.3185307179587
+    rms: 11.609349946153948
+    peak: 25.310902604500228

@@ -14,34 +14,52 @@ passivity:
   bound: 167.05488688574115
   grid: 0
 training:
-  seconds: 0.0073
+  seconds: 0.0206
   samples: 11994
   solver: pid_vrft
   per_axis:
   - samples: 11994
-    seconds: 0.0024
+    seconds: 0.0071
     solver: pid_vrft
     objective: 11.575906571825387
     fit_ts: 0.005
     timings:
-      resample: 0.00043
-      virtual_error: 0.00137
-      solve: 0.00063
+      resample: 0.00104
+      virtual_error: 0.00453
+      solve: 0.00151
+    band_gain:
+      band_rad_s:
+      - 100.0
+      - 628.3185307179587
+      rms: 266.6672722839174
+      peak: 400.538785931768
   - samples: 11994
-    seconds: 0.0025
+    seconds: 0.0068
     solver: pid_vrft
     objective: 1.212368105874596
     fit_ts: 0.005
     timings:
-      resample: 0.00043
-      virtual_error: 0.00143
-      solve: 0.00061
+      resample: 0.00101
+      virtual_error: 0.00439
+      solve: 0.00137
+    band_gain:
+      band_rad_s:
+      - 100.0
+      - 628.3185307179587
+      rms: 169.1999115550262
+      peak: 248.36940215444199
   - samples: 11994
-    seconds: 0.0024
+    seconds: 0.0067
     solver: pid_vrft
     objective: 3.784511659462118
     fit_ts: 0.005
     timings:
-      resample: 0.00043
-      virtual_error: 0.00136
-      solve: 0.00062
+      resample: 0.00099
+      virtual_error: 0.00435
+      solve: 0.00136
+    band_gain:
+      band_rad_s:
+      - 100.0
+      - 628.3185307179587
+      rms: 154.41122903929954
+      peak: 222.6393752300947

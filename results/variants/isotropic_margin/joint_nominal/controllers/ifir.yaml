@@ -138,17 +138,24 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0505
+  seconds: 3.6249
   solver: daqp/dual
   status: certified
   objective: 0.7598604761218024
   rounds: 6
   gram_condition: 4595929.547308772
   timings:
-    resample: 0.00101
-    virtual_error: 0.00067
-    gram: 0.01043
-    solve: 0.0198
-    cuts: 0.01689
-    certificate: 0.00168
-  eps_selection_seconds: 1.0868
+    resample: 0.00213
+    virtual_error: 0.00157
+    gram: 0.02289
+    solve: 0.04954
+    cuts: 0.04001
+    certificate: 0.00419
+  eps_selection_seconds: 2.8051
+  synthesis_seconds: 0.1203
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 10.871500887756971
+    peak: 21.59297461280705

@@ -138,17 +138,24 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0535
+  seconds: 4.2466
   solver: daqp/dual
   status: certified
   objective: 0.07990519649300291
   rounds: 6
   gram_condition: 4584573.282244771
   timings:
-    resample: 0.00101
-    virtual_error: 0.00073
-    gram: 0.01037
-    solve: 0.02374
-    cuts: 0.01589
-    certificate: 0.00174
-  eps_selection_seconds: 1.4203
+    resample: 0.0021
+    virtual_error: 0.00131
+    gram: 0.02158
+    solve: 0.05687
+    cuts: 0.03758
+    certificate: 0.00447
+  eps_selection_seconds: 3.4002
+  synthesis_seconds: 0.1239
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 6.212197060981728
+    peak: 10.845156368770125

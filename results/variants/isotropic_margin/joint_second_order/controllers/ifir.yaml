@@ -139,17 +139,24 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0529
+  seconds: 11.6189
   solver: daqp/dual
   status: certified
   objective: 1.3206193899324548
   rounds: 8
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.00098
-    virtual_error: 0.0008
-    gram: 0.01093
-    solve: 0.01473
-    cuts: 0.02351
-    certificate: 0.00198
-  eps_selection_seconds: 0.8121
+    resample: 0.0023
+    virtual_error: 0.00184
+    gram: 0.024
+    solve: 0.03452
+    cuts: 0.05009
+    certificate: 0.00424
+  eps_selection_seconds: 10.7426
+  synthesis_seconds: 0.117
+  band_gain:
+    band_rad_s:
+    - 50.0
+    - 628.3185307179587
+    rms: 0.17847634728391867
+    peak: 0.521492668672604

@@ -139,15 +139,21 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0167
+  seconds: 0.0395
   solver: cholesky
   status: unconstrained
   objective: 0.40699950955399067
   rounds: 1
   gram_condition: 158948165.34942687
   timings:
-    resample: 0.00098
-    virtual_error: 0.0008
-    gram: 0.01093
-    solve: 0.00227
-    certificate: 0.00169
+    resample: 0.0023
+    virtual_error: 0.00184
+    gram: 0.024
+    solve: 0.00687
+    certificate: 0.00446
+  band_gain:
+    band_rad_s:
+    - 50.0
+    - 628.3185307179587
+    rms: 0.04802363730913499
+    peak: 0.20156819844202906

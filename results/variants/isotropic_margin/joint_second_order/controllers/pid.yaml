@@ -16,11 +16,17 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0033
+  seconds: 0.0076
   solver: pid_vrft
   objective: 1.8234823095087815
   fit_ts: 0.005
   timings:
-    resample: 0.00112
-    virtual_error: 0.0009
-    solve: 0.00127
+    resample: 0.0025
+    virtual_error: 0.00185
+    solve: 0.00322
+  band_gain:
+    band_rad_s:
+    - 50.0
+    - 628.3185307179587
+    rms: 0.04461434403461386
+    peak: 0.14474542860229764

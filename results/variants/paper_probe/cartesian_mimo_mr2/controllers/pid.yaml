@@ -19,11 +19,17 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0064
+  seconds: 0.0146
   solver: pid_vrft
   objective: 21.022833844503822
   fit_ts: 0.005
   timings:
-    resample: 0.00197
-    virtual_error: 0.00214
-    solve: 0.00227
+    resample: 0.00422
+    virtual_error: 0.00576
+    solve: 0.00464
+  band_gain:
+    band_rad_s:
+    - 125.00000000000001
+    - 628.3185307179587
+    rms: 9.018054167171895
+    peak: 16.34468784069299

@@ -18,11 +18,17 @@ passivity:
   grid: 0
 training:
   samples: 11994
-  seconds: 0.0079
+  seconds: 0.0157
   solver: pid_vrft
   objective: 11.477272127117866
   fit_ts: 0.005
   timings:
-    resample: 0.00194
-    virtual_error: 0.00194
-    solve: 0.00403
+    resample: 0.00408
+    virtual_error: 0.00529
+    solve: 0.00637
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 245.67895829445388
+    peak: 259.77703366118266

@@ -512,49 +512,70 @@ passivity:
   bound: 84.98788578481589
   grid: 65536
 training:
-  seconds: 0.2755
+  seconds: 0.6695
   samples: 9000
   solver: daqp/dual
   per_axis:
   - samples: 9000
-    seconds: 0.0248
+    seconds: 0.0696
     solver: daqp/dual
     status: certified
     objective: 8.461137695701936
     rounds: 4
     gram_condition: 2473954.422004051
     timings:
-      resample: 0.00042
-      virtual_error: 0.00161
-      gram: 0.0148
-      solve: 0.00244
-      cuts: 0.00369
-      certificate: 0.00187
+      resample: 0.00096
+      virtual_error: 0.00467
+      gram: 0.03087
+      solve: 0.0066
+      cuts: 0.00915
+      certificate: 0.00424
+    synthesis_seconds: 0.0565
+    band_gain:
+      band_rad_s:
+      - 100.0
+      - 628.3185307179587
+      rms: 240.1178885802359
+      peak: 514.6276984616594
   - samples: 9000
-    seconds: 0.1569
+    seconds: 0.3741
     solver: daqp/dual
     status: certified
     objective: 0.9484038425996388
     rounds: 8
     gram_condition: 3534890.461095592
     timings:
-      resample: 0.0004
-      virtual_error: 0.00147
-      gram: 0.01495
-      solve: 0.10742
-      cuts: 0.03089
-      certificate: 0.00176
+      resample: 0.00095
+      virtual_error: 0.00446
+      gram: 0.03055
+      solve: 0.25343
+      cuts: 0.0632
+      certificate: 0.00418
+    synthesis_seconds: 0.3568
+    band_gain:
+      band_rad_s:
+      - 100.0
+      - 628.3185307179587
+      rms: 67.98455124209671
+      peak: 199.5044942014572
   - samples: 9000
-    seconds: 0.0938
+    seconds: 0.2258
     solver: daqp/dual
     status: certified
     objective: 2.6769857555798047
     rounds: 6
     gram_condition: 3591719.389769152
     timings:
-      resample: 0.00041
-      virtual_error: 0.00143
-      gram: 0.01478
-      solve: 0.0554
-      cuts: 0.02001
-      certificate: 0.00177
+      resample: 0.00093
+      virtual_error: 0.00441
+      gram: 0.031
+      solve: 0.12679
+      cuts: 0.0426
+      certificate: 0.00396
+    synthesis_seconds: 0.2097
+    band_gain:
+      band_rad_s:
+      - 100.0
+      - 628.3185307179587
+      rms: 74.88500555583148
+      peak: 161.83925528602532

@@ -15,11 +15,17 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0029
+  seconds: 0.009
   solver: pid_vrft
   objective: 2.9957124945166242
   fit_ts: 0.005
   timings:
-    resample: 0.00101
-    virtual_error: 0.00058
-    solve: 0.00133
+    resample: 0.00276
+    virtual_error: 0.00213
+    solve: 0.00411
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 2.8630264223944266
+    peak: 2.8731910838885195

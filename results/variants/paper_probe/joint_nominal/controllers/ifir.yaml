@@ -138,16 +138,23 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.391
+  seconds: 0.9998
   solver: daqp/dual
   status: certified
   objective: 1.455438726100262
   rounds: 15
   gram_condition: 1575758.1891008615
   timings:
-    resample: 0.00098
-    virtual_error: 0.00062
-    gram: 0.01071
-    solve: 0.31375
-    cuts: 0.06313
-    certificate: 0.00179
+    resample: 0.00258
+    virtual_error: 0.00226
+    gram: 0.02696
+    solve: 0.78501
+    cuts: 0.15187
+    certificate: 0.0067
+  synthesis_seconds: 0.9754
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 7.069742196605712
+    peak: 12.882764902162702

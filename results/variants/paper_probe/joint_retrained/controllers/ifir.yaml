@@ -138,16 +138,23 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0258
+  seconds: 0.0761
   solver: daqp/dual
   status: certified
   objective: 0.011667674798135458
   rounds: 5
   gram_condition: 4044766.4234847813
   timings:
-    resample: 0.00099
-    virtual_error: 0.00064
-    gram: 0.01071
-    solve: 0.00429
-    cuts: 0.00745
-    certificate: 0.00174
+    resample: 0.00214
+    virtual_error: 0.00139
+    gram: 0.02347
+    solve: 0.01241
+    cuts: 0.01825
+    certificate: 0.00438
+  synthesis_seconds: 0.062
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 3.0239365789246455
+    peak: 10.160947993820912

@@ -15,11 +15,17 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0029
+  seconds: 0.0067
   solver: pid_vrft
   objective: 0.01826840930507974
   fit_ts: 0.005
   timings:
-    resample: 0.00112
-    virtual_error: 0.00061
-    solve: 0.00121
+    resample: 0.00246
+    virtual_error: 0.00147
+    solve: 0.00282
+  band_gain:
+    band_rad_s:
+    - 100.0
+    - 628.3185307179587
+    rms: 2.019479669263654
+    peak: 2.021047926360125

@@ -139,16 +139,23 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.9224
+  seconds: 2.1248
   solver: daqp/dual
   status: certified
   objective: 1.9893380406916987
   rounds: 21
   gram_condition: 33009076.753369536
   timings:
-    resample: 0.00107
-    virtual_error: 0.00083
-    gram: 0.01069
-    solve: 0.51195
-    cuts: 0.08698
-    certificate: 0.31084
+    resample: 0.00233
+    virtual_error: 0.00188
+    gram: 0.02505
+    solve: 1.20886
+    cuts: 0.19337
+    certificate: 0.67501
+  synthesis_seconds: 2.1065
+  band_gain:
+    band_rad_s:
+    - 50.0
+    - 628.3185307179587
+    rms: 0.679509019594039
+    peak: 3.123414399900652

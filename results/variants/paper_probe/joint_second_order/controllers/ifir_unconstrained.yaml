@@ -139,15 +139,21 @@ passivity:
   grid: 65536
 training:
   samples: 35500
-  seconds: 0.0182
+  seconds: 0.0439
   solver: cholesky
   status: unconstrained
   objective: 0.6358210888402455
   rounds: 1
   gram_condition: 33009076.753369536
   timings:
-    resample: 0.00107
-    virtual_error: 0.00083
-    gram: 0.01069
-    solve: 0.00372
-    certificate: 0.00184
+    resample: 0.00233
+    virtual_error: 0.00188
+    gram: 0.02505
+    solve: 0.01008
+    certificate: 0.00457
+  band_gain:
+    band_rad_s:
+    - 50.0
+    - 628.3185307179587
+    rms: 0.6397857396056416
+    peak: 2.4479842705690884

@@ -16,11 +16,17 @@ passivity:
   grid: 0
 training:
   samples: 35999
-  seconds: 0.0031
+  seconds: 0.0072
   solver: pid_vrft
   objective: 3.064610058869726
   fit_ts: 0.005
   timings:
-    resample: 0.0011
-    virtual_error: 0.00076
-    solve: 0.00122
+    resample: 0.00243
+    virtual_error: 0.0018
+    solve: 0.00296
+  band_gain:
+    band_rad_s:
+    - 50.0
+    - 628.3185307179587
+    rms: 0.09627742697280581
+    peak: 0.33733932683084933

@@ -231,7 +231,9 @@ def test_bridge_paused_then_controller_killed_and_restarted(tmp_path, ros):
         send = _joint_ref_pub(graph)
         bridge = graph.start('bridge')
         graph.start('controller')
-        assert graph.spin_until(lambda: len(rec.commands) > 50, 40)
+        # The test's own state subscription may match the bridge after the commands flow (a loaded
+        # machine's discovery): wait for both, or the pause below has no state to be judged on.
+        assert graph.spin_until(lambda: len(rec.commands) > 50 and len(rec.states) > 50, 40)
         _spin_publishing(graph, send, 0.4, 1.0)
         # 1. bridge paused: the controller's timer keeps the rate and commands the safe torque.
         bridge.send_signal(signal.SIGSTOP)

@@ -20,14 +20,16 @@ TS = 0.005
 
 
 def test_the_band_form_is_the_mean_squared_gain_over_the_band():
-    """theta' W theta summed over output rows equals band_gain^2, computed from the taps directly."""
+    """theta' W theta summed over output rows equals the squared RMS band gain that `band_gains`
+    computes from the closed-form frequency response, on the same grid."""
     rng = np.random.default_rng(0)
     m, nc, w_lo = 7, 2, 100.0
     H, Gamma = rng.normal(size=(m, nc, nc)), rng.normal(size=(nc, nc))
     W = smoothness.band_form(m, nc, TS, w_lo)
     theta = regularization.pack_taps(H, Gamma)
     quad = sum(row @ W @ row for row in theta)
-    assert quad == pytest.approx(smoothness.band_gain(H, Gamma, TS, w_lo) ** 2, rel=1e-12)
+    spec = ControllerSpec(kind='ifir', ts=TS, nc=nc, order=m, H=H, Gamma=Gamma)
+    assert quad == pytest.approx(band_gains(spec, w_lo)[0] ** 2, rel=1e-12)
     assert np.allclose(W, W.T) and np.linalg.eigvalsh(W).min() > -1e-12
 
 

@@ -7,6 +7,7 @@ import numpy as np
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.controllers.ifir import IFIRController
 from ifir_ros.core.controllers.pid import PIDController
+from ifir_ros.core.vrft.smoothness import band_frequencies
 
 __all__ = ['ControllerSpec', 'make_controller', 'frequency_response', 'band_gains']
 
@@ -98,10 +99,11 @@ def frequency_response(spec, w):
             + np.asarray(spec.kd, float) * (1.0 - z) / ((tau + spec.ts) - tau * z))
 
 
-def band_gains(spec, w_lo, w_hi=None, points=256):
-    """(RMS, peak) over [w_lo, w_hi] of |C|_F: the controller's gain above the loop's band, the
-    torque it makes of measurement noise there. ``w_hi`` defaults to pi / ts and is at most that
-    (a PID at 1 kHz is judged on a 200 Hz iFIR's band by giving that iFIR's pi / ts).
+def band_gains(spec, w_lo, w_hi=None):
+    """(RMS, peak) over [w_lo, w_hi] of |C|_F, on the band grid the fit's price uses
+    (``vrft.smoothness.band_frequencies``): the controller's gain above the loop's band, the torque
+    it makes of measurement noise there. ``w_hi`` defaults to pi / ts and is at most that (a PID
+    at 1 kHz is judged on a 200 Hz iFIR's band by giving that iFIR's pi / ts).
 
     Returns
     -------
@@ -110,6 +112,6 @@ def band_gains(spec, w_lo, w_hi=None, points=256):
     w_hi = np.pi / spec.ts if w_hi is None else min(float(w_hi), np.pi / spec.ts)
     if w_lo >= w_hi:
         return None
-    gain = np.sqrt(np.sum(np.abs(frequency_response(spec, np.linspace(w_lo, w_hi, points))) ** 2,
-                          axis=(1, 2)))
+    response = frequency_response(spec, band_frequencies(w_lo, w_hi))
+    gain = np.sqrt(np.sum(np.abs(response) ** 2, axis=(1, 2)))
     return float(np.sqrt(np.mean(gain ** 2))), float(np.max(gain))

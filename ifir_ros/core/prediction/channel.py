@@ -484,7 +484,7 @@ def selection_reference(profile, model, amplitude, ts, nc):
         return r
     if profile != 'random_steps':
         raise ValueError(f'unknown selection profile {profile!r}')
-    slowest = 1.0 / float(np.min(np.abs(np.roots(model.den).real)))   # the slowest decay [s]
+    slowest = model.slowest_time_constant
     rng = np.random.default_rng(SELECTION_SEED)
     holds = rng.uniform(*SELECTION_HOLD_RANGE, size=SELECTION_HOLDS + 1) * slowest
     levels = rng.uniform(-1.0, 1.0, size=(SELECTION_HOLDS + 1, nc)) * amplitude
@@ -513,7 +513,7 @@ LOOP_BAND_POLE_MULTIPLE = 2.0
 def loop_band(model):
     """The band [rad/s] a loop that tracks M_r works in: ``LOOP_BAND_POLE_MULTIPLE`` times the
     largest modulus of M_r's poles."""
-    return LOOP_BAND_POLE_MULTIPLE * float(np.max(np.abs(np.roots(model.den))))
+    return LOOP_BAND_POLE_MULTIPLE * model.fastest_pole
 
 
 def prediction_band(data, model):

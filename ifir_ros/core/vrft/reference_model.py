@@ -190,6 +190,16 @@ class ReferenceModel:
                              f'at ts = {ts:g} s the poles give |p| ts = {size.min():.3g}..{size.max():.3g}, '
                              f'outside [{MIN_POLE_TS:g}, {MAX_POLE_TS:.4g}] (tau from ts/pi to 1e7 ts)')
 
+    @property
+    def fastest_pole(self):
+        """The largest modulus of M_r's poles [rad/s]."""
+        return float(np.max(np.abs(np.roots(self.den))))
+
+    @property
+    def slowest_time_constant(self):
+        """1 over the smallest |Re| of M_r's poles [s]: the decay a step settles on."""
+        return 1.0 / float(np.min(np.abs(np.roots(self.den).real)))
+
     def check_fast_pole(self, tau_f, field='fast_pole'):
         """Refuse a fast-pole time constant ``tau_f`` [s] not FAST_POLE_FACTOR times faster than
         the model's fastest pole (the approximation of 'fast_poles' is meaningless otherwise), or
@@ -205,7 +215,7 @@ class ReferenceModel:
             # the factor (tau_f s + 1)^n's coefficients over- or underflow as a model's would
             raise InputError(field, f'{tau_f:g} s is below {1 / MAX_POLE:g} s (a pole above '
                                     f'{MAX_POLE:g} rad/s)')
-        tau_fastest = 1.0 / float(np.max(np.abs(np.roots(self.den))))
+        tau_fastest = 1.0 / self.fastest_pole
         if tau_f > tau_fastest / FAST_POLE_FACTOR:
             raise InputError(field, f'{tau_f:g} s is not {FAST_POLE_FACTOR:g} times faster than the '
                                     f"reference model's fastest time constant {tau_fastest:.4g} s "

@@ -12,38 +12,29 @@ from dataclasses import replace
 
 import numpy as np
 
-__all__ = ['BAND_POINTS', 'band_start', 'band_form', 'band_gain', 'penalised_gram']
+__all__ = ['BAND_POINTS', 'band_start', 'band_frequencies', 'band_form', 'penalised_gram']
 
 # Frequencies the band's mean is taken on (uniform in w): the form is exact for a sum over them.
 BAND_POINTS = 256
 
 
 def band_start(model, multiple):
-    """The band's lower edge [rad/s]: ``multiple`` times M_r's fastest pole (its largest modulus)."""
-    return multiple * float(np.max(np.abs(np.roots(model.den))))
+    """The band's lower edge [rad/s]: ``multiple`` times M_r's fastest pole."""
+    return multiple * model.fastest_pole
 
 
-def _band(w_lo, ts):
-    """BAND_POINTS frequencies [rad/s] from w_lo to the Nyquist frequency pi / ts."""
-    return np.linspace(w_lo, np.pi / ts, BAND_POINTS)
+def band_frequencies(w_lo, w_hi):
+    """The band's BAND_POINTS frequencies [rad/s], w_lo to w_hi: the grid both the price and every
+    controller's reported band gain (``controllers.spec.band_gains``) are taken on."""
+    return np.linspace(w_lo, w_hi, BAND_POINTS)
 
 
 def band_form(m, nc, ts, w_lo):
     """W ((m+1) nc square, symmetric PSD): the band's mean |C|_F^2 is sum_i theta_i' W theta_i."""
-    z = np.exp(-1j * _band(w_lo, ts) * ts)
+    z = np.exp(-1j * band_frequencies(w_lo, np.pi / ts) * ts)
     v = np.concatenate([z[:, None] ** np.arange(m), (ts / (1.0 - z))[:, None]], axis=1)
     scalar = (v.T @ np.conj(v)).real / len(z)
     return np.kron(scalar, np.eye(nc))
-
-
-def band_gain(H, Gamma, ts, w_lo):
-    """RMS over the band of |C|_F [u per unit of e], from the taps (the figure the penalty prices)."""
-    H = np.asarray(H, float)
-    m = H.shape[0]
-    z = np.exp(-1j * _band(w_lo, ts) * ts)
-    C = np.einsum('wk,kij->wij', z[:, None] ** np.arange(m), H) + \
-        (ts / (1.0 - z))[:, None, None] * np.asarray(Gamma, float)
-    return float(np.sqrt(np.mean(np.sum(np.abs(C) ** 2, axis=(1, 2)))))
 
 
 def penalised_gram(gram, e_power, weight, w_lo):

@@ -14,7 +14,7 @@ from ifir_ros.core.errors import IfirError, InputError
 from ifir_ros.formats.probe_bag import read_record
 from ifir_ros.params.nodes import load_trainer_config
 from ifir_ros.core.training.pipeline import train_checked
-from ifir_ros.core.training.limits import check_record, check_training_inputs
+from ifir_ros.core.training.limits import check_record, check_training_inputs, named_by
 from ifir_ros.formats.output_set import check_out_dir, write_outputs
 
 
@@ -40,7 +40,7 @@ def main(argv=None):
         # A record too short or too large is named as such first, then what is wrong inside one.
         for check in (lambda record: check_training_inputs(record, options), check_record):
             for path, record in zip(args.data, records):
-                _named(path, len(records), check, record)
+                named_by(path if len(records) > 1 else None, check, record)
         result = train_checked(records, options, progress=progress)
         paths = write_outputs(result, args.out)
     except InputError as exc:
@@ -58,16 +58,6 @@ def main(argv=None):
         for name, path in paths.items():
             progress(f'wrote {path}')
     return 0
-
-
-def _named(path, count, check, record):
-    """``check(record)``; of several records, an error names the record's path."""
-    try:
-        check(record)
-    except InputError as exc:
-        if count == 1:
-            raise
-        raise InputError(exc.field, f'{path}: {exc.message}') from None
 
 
 if __name__ == '__main__':

@@ -60,8 +60,7 @@ def predict(setup, data, specs, plant=None, notes=None):
         notes['predicted_torque'] = {
             profile: {name: None if v is None else {k: v[k] for k in ('torque_rms', 'torque_rate_rms')}
                       for name, v in values.items()} for profile, values in loops.items()}
-    return {profile: {name: None if v is None else v['nrmse'] for name, v in values.items()}
-            for profile, values in loops.items()}, kind
+    return prediction.nrmse_of(loops), kind
 
 
 def prediction_arm(setup, data):

@@ -11,9 +11,7 @@ from ifir_ros.core.signals.metrics import dft_gain_phase
 from ifir_ros.formats.plant_file import PLANT_FILE
 from ifir_ros.params.nodes import plant_values, probe_config
 from ifir_ros.experiment.evaluation import bode_point
-from ifir_ros.experiment.results import summary_rows
-
-NAMES = ('pid', 'ifir', 'ifir_unconstrained')
+from ifir_ros.experiment.results import NAMES, summary_rows
 
 
 def _fmt(x, digits=3):

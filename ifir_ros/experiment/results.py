@@ -5,8 +5,9 @@ prediction beside the paper's numbers.
 """
 from ifir_ros.core.signals.metrics import improvement_pct
 
-__all__ = ['summary_rows']
+__all__ = ['NAMES', 'summary_rows']
 
+# The controllers a row holds, in the tables' order.
 NAMES = ('pid', 'ifir', 'ifir_unconstrained')
 
 

@@ -23,10 +23,7 @@ def _fmt(x, digits=3):
 
 
 def _pid_ifir(row):
-    n, st = row['nrmse'], row['stable']
-    pid = 'unstable' if st.get('pid') is False else n.get('pid')
-    ifir = 'unstable' if st.get('ifir') is False else n.get('ifir')
-    return f'{_fmt(pid)} / {_fmt(ifir)} ({_fmt(row["improvement_pct"], 1)} %)'
+    return f'{_fmt(_shown(row, "pid"))} / {_fmt(_shown(row, "ifir"))} ({_fmt(row["improvement_pct"], 1)} %)'
 
 
 def _variants(out_dir):

@@ -71,7 +71,6 @@ _PARAM_TYPES = {
     'bool': Parameter.Type.BOOL, 'int': Parameter.Type.INTEGER, 'double': Parameter.Type.DOUBLE,
     'string': Parameter.Type.STRING, 'double[]': Parameter.Type.DOUBLE_ARRAY,
     'string[]': Parameter.Type.STRING_ARRAY, 'int[]': Parameter.Type.INTEGER_ARRAY,
-    'strings': Parameter.Type.STRING_ARRAY,
 }
 _INT64 = 2 ** 63 - 1
 

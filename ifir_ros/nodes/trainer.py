@@ -1,7 +1,8 @@
 """Trainer node ``trainer``: trains on probe data when told and hands the result to the controller.
 
 Service ``~/train`` (std_srvs/Trigger) trains on the ``data`` parameter, one record or a list of them
-trained as one controller (or the last path announced on ``probe/done``); with ``train_on_probe_done`` it also trains when the probe announces completion.
+trained as one controller (or the last path announced on ``probe/done``); with
+``train_on_probe_done`` it also trains when the probe announces completion.
 A certified result is written to ``out_dir`` and its ``ifir.yaml`` text published on
 ``controller/update`` (String, transient local) for the controller's bumpless hot swap. A failed or
 uncertified training publishes nothing, leaves ``out_dir`` untouched (an uncertified result goes to
@@ -22,7 +23,7 @@ from ifir_ros.core.errors import IfirError, InputError
 from ifir_ros.params.nodes import TRAINER_SCHEMA, trainer_config
 from ifir_ros.core.training.pipeline import train
 from ifir_ros.formats.probe_bag import read_record
-from ifir_ros.core.training.limits import check_record
+from ifir_ros.core.training.limits import check_record, named_by
 from ifir_ros.formats.output_set import write_outputs
 from ifir_ros.nodes.overrides import declare_overrides
 from ifir_ros.nodes.common import (LATCHED_QOS, ConfigRefused, declare_schema, run_node,
@@ -82,10 +83,7 @@ class TrainerNode(Node):
         records = []
         for path in paths:
             record = read_record(path)
-            try:
-                check_record(record)
-            except InputError as exc:
-                raise InputError(exc.field, f'{path}: {exc.message}') from None
+            named_by(path, check_record, record)
             log.info(f'training on {path} ({record.n} samples at {record.ts:g} s)')
             records.append(record)
         result = train(records, self.config.training, progress=log.info)

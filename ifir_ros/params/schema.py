@@ -24,6 +24,8 @@ _TYPES = {
     # '' to an empty one.
     'strings': (str, list, tuple),
 }
+# The type of each item of a list type.
+_ITEM_TYPES = {'double[]': 'double', 'string[]': 'string', 'int[]': 'int', 'strings': 'string'}
 
 
 @dataclass(frozen=True)
@@ -74,8 +76,8 @@ class Param:
                 raise InputError(self.name, f'must be finite, got {value!r}')
         if self.type == 'strings' and isinstance(value, str):
             value = [value] if value else []
-        if self.type.endswith('[]') or self.type == 'strings':
-            item_type = {'double[]': 'double', 'string[]': 'string', 'int[]': 'int', 'strings': 'string'}[self.type]
+        item_type = _ITEM_TYPES.get(self.type)
+        if item_type is not None:
             value = [Param(f'{self.name}[{i}]', item_type, None, '')._coerce(v) for i, v in enumerate(value)]
         return value
 

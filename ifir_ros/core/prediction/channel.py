@@ -391,21 +391,22 @@ def predict_nrmse(plant, specs, references, model):
     -------
     dict profile -> {name: NRMSE or None (the loop diverged)}
     """
-    return _nrmse_only(predict_loops(plant, specs, references, model))
+    return nrmse_of(predict_loops(plant, specs, references, model, commands=False))
 
 
-def predict_loops(plant, specs, references, model):
-    """`predict_nrmse` with the command's figures: {profile: {name: {'nrmse', 'torque_rms',
-    'torque_rate_rms'} or None}} (`loop_predictions`)."""
+def predict_loops(plant, specs, references, model, commands=True):
+    """`predict_nrmse` with the command's figures (``commands``; the eps selection, which needs
+    none, logs no command): {profile: {name: {'nrmse', 'torque_rms', 'torque_rate_rms'} or None}}
+    (`loop_predictions`)."""
     return loop_predictions(lambda spec, r, command: simulate_closed_loop(plant, spec, r, command),
-                            specs, references, model, plant.ts, plant.nc)
+                            specs, references, model, plant.ts, plant.nc if commands else None)
 
 
 def loop_nrmse(loop, specs, references, model, ts):
     """``predict_nrmse`` for any model: ``loop(spec, r)`` gives the output at ``ts``, or None when
     the loop diverges (``arm_model.simulate_cartesian_loop`` is the other one)."""
-    return _nrmse_only(loop_predictions(lambda spec, r, command: loop(spec, r), specs, references,
-                                        model, ts, None))
+    return nrmse_of(loop_predictions(lambda spec, r, command: loop(spec, r), specs, references,
+                                     model, ts, None))
 
 
 def loop_predictions(loop, specs, references, model, ts, command_width):
@@ -440,7 +441,8 @@ def loop_predictions(loop, specs, references, model, ts, command_width):
     return out
 
 
-def _nrmse_only(predictions):
+def nrmse_of(predictions):
+    """The NRMSEs alone of `loop_predictions`' result: {profile: {name: NRMSE or None}}."""
     return {profile: {name: None if v is None else v['nrmse'] for name, v in values.items()}
             for profile, values in predictions.items()}
 

@@ -8,7 +8,8 @@ import numpy as np
 from ifir_ros.core.errors import InputError
 from ifir_ros.core.vrft.virtual_error import factor_for
 
-__all__ = ['MAX_GRAM_BYTES', 'MIN_Y_RMS', 'gram_bytes', 'check_training_inputs', 'check_record']
+__all__ = ['MAX_GRAM_BYTES', 'MIN_Y_RMS', 'gram_bytes', 'check_training_inputs', 'check_record',
+           'named_by']
 
 # The Gram stage's working set may use this much memory. The machine that runs the suite has 24 GB
 # shared by several processes; 4 GiB allows SISO orders up to 9,400 and 7-channel orders up to 1,340
@@ -110,6 +111,17 @@ def check_record(data):
     if flat:
         raise InputError('y', f'channel(s) {flat} not excited: rms {rms[flat].tolist()} < '
                          f'{MIN_Y_RMS} (a braked or blocked arm?)')
+
+
+def named_by(path, check, record):
+    """``check(record)``; an InputError it raises names ``path`` before its message (none: as it
+    is). Of several records, which one is wrong."""
+    try:
+        check(record)
+    except InputError as exc:
+        if path is None:
+            raise
+        raise InputError(exc.field, f'{path}: {exc.message}') from None
 
 
 def _reason(value):

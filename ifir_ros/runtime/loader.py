@@ -39,6 +39,7 @@ import time
 import zlib
 
 from ifir_ros.core.errors import IfirError
+from ifir_ros.runtime.os_priority import leave_realtime
 
 __all__ = ['LoadResult', 'ControllerLoader', 'load_and_check', 'check_update', 'WORKER_NICENESS']
 
@@ -352,9 +353,18 @@ class ControllerLoader:
         if pool is not None:
             self._kill(pool)
             pool.shutdown(wait=False, cancel_futures=True)
-        self._starter = threading.Thread(target=self._start, args=(self._generation,),
+        self._starter = threading.Thread(target=self._start_normally, args=(self._generation,),
                                          name='loader_restart', daemon=True)
         self._starter.start()
+
+    def _start_normally(self, generation):
+        """`_start` from a thread at normal scheduling. The restart thread is started by the
+        node's realtime control thread, and the worker it spawns (and the new pool's own threads)
+        inherit its policy: at SCHED_FIFO the new worker's start-up imports, a second of CPU before
+        it can lower itself, would compete with the control loop (a loaded suite run saw the
+        bridge abort on a replaced worker)."""
+        leave_realtime()
+        self._start(generation)
 
     @staticmethod
     def _kill(pool):
